@@ -120,6 +120,24 @@ def test_solver_failure_falls_back_counted_and_safe():
     assert abs(last.roll_cmd_rad(last.end_s + 100.0)) == pytest.approx(math.radians(30.0))
 
 
+def test_missions_on_one_map_share_one_built_nlp_and_each_flies_its_own_target():
+    """The NLP is built once per map and horizon (issue 4 §1): the target is a parameter, so two
+    missions on one map with different targets and starts use one solver and both arrive."""
+    from planners.trajectory.skytether_nlp import nlp_key
+
+    a = small_request(zones=[(235.0, 250.0, 25.0)], target=(430.0, 250.0))
+    b = small_request(zones=[(235.0, 250.0, 25.0)], target=(420.0, 420.0), start=(60.0, 80.0),
+                      heading=45.0)
+    b.map = a.map
+    pa, pb = MissionPlanner(a), MissionPlanner(b)
+    assert pa.horizon.nlp is pb.horizon.nlp  # type: ignore[attr-defined]
+    other = small_request(zones=[(235.0, 250.0, 25.0)], wind=WindSpec(speed_m_s=6.0))
+    assert nlp_key(other, 60) != nlp_key(a, 60)  # the wind speed sizes the reachable patch
+    for req, planner in ((a, pa), (b, pb)):
+        m = fly_offline(req, planner=planner).metrics
+        assert m.reached and m.nfz_incursions == 0
+
+
 def test_plan_outcome_api():
     req = small_request(seed=3)
     planner = MissionPlanner(req)

@@ -50,7 +50,7 @@ def solver_stats(solver: ca.Function) -> tuple[str, bool, int, float]:
 
 
 def ipopt_options(budget_s: float, max_iter: int, warm: bool, tol: float = 1e-4,
-                  acceptable_tol: float = 1e-2) -> dict[str, Any]:
+                  acceptable_tol: float = 1e-2, acceptable_iter: int = 3) -> dict[str, Any]:
     opts: dict[str, Any] = {
         "expand": True,
         "print_time": False,
@@ -61,7 +61,7 @@ def ipopt_options(budget_s: float, max_iter: int, warm: bool, tol: float = 1e-4,
         "ipopt.max_iter": max_iter,
         "ipopt.tol": tol,
         "ipopt.acceptable_tol": acceptable_tol,
-        "ipopt.acceptable_iter": 3,
+        "ipopt.acceptable_iter": acceptable_iter,
         "ipopt.max_wall_time": budget_s,
         "ipopt.max_cpu_time": budget_s,
         "ipopt.linear_solver": "mumps",

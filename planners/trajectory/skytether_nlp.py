@@ -20,7 +20,9 @@ is stage-structured (IPOPT, or FATROP).
 
 from __future__ import annotations
 
+import json
 import math
+from collections import OrderedDict
 
 import casadi as ca
 import numpy as np
@@ -47,6 +49,10 @@ FAR = 1e6
 SOLVER = "ipopt"
 """``ipopt`` or ``sqpmethod:<qpsol>`` (qpoases, osqp, qrqp, ...); see benchmarks/planner.py."""
 SQP_ITER = 3
+ACCEPTABLE_ITER = 1
+"""IPOPT stops at the first iterate within its acceptable tolerances (1e-2): every plan is
+re-checked by a rollout against the zones before it is flown, and the next solve polishes it.
+Median 2 iterations instead of 4 on the default mission, same flight (benchmarks/planner.py)."""
 QP_OPTIONS: dict[str, dict[str, object]] = {
     "qpoases": {"printLevel": "none", "sparse": True},
     "osqp": {"verbose": False, "osqp": {"verbose": False}},
@@ -60,12 +66,11 @@ ARRIVAL_SOFTNESS_M = 0.75
 
 
 class SkytetherNlp:
-    """Built once per map and horizon; parameters: x0, wind, weights, zones, V patch."""
+    """Built once per map and horizon; parameters: x0, wind, weights, target, zones, V patch."""
 
     def __init__(self, request: MissionRequest, *, max_iter: int = 60) -> None:
         ps = request.planner
         veh = request.vehicle
-        self.request = request
         horizon_s = ps.horizon_steps * ps.step_s * HORIZON_FACTOR
         self.M = max(4, round(horizon_s / NODE_STEP_S))
         self.dt = horizon_s / self.M
@@ -80,10 +85,11 @@ class SkytetherNlp:
         x0 = ca.SX.sym("x0", 4)
         wind = ca.SX.sym("wind", 2)
         w = ca.SX.sym("w", 2)
+        tgt = ca.SX.sym("target", 2)
         zones = ca.SX.sym("zones", 3, ZONE_SLOTS)  # x, y, inflated radius
         origin = ca.SX.sym("origin", 2)
         coef = ca.SX.sym("coef", P, P)  # rows y, columns x
-        p = ca.vertcat(x0, wind, w, ca.vec(zones), origin, ca.vec(coef))
+        p = ca.vertcat(x0, wind, w, tgt, ca.vec(zones), origin, ca.vec(coef))
         self.n_p = int(p.shape[0])
 
         # stage variables X_k = [x, y, ψ, φ, A, u⁻] (A: not-yet-arrived indicator, u⁻: the
@@ -92,7 +98,6 @@ class SkytetherNlp:
         U = [ca.SX.sym(f"U{k}") for k in range(M)]
         stations = request.map.base_stations
         b = request.map.bounds
-        tgt = (request.target.x_m, request.target.y_m)
         r_arr = max(1.0, ps.arrival_radius_m - ARRIVAL_MARGIN_M)
 
         def outage(q: ca.SX) -> ca.SX:
@@ -172,7 +177,8 @@ class SkytetherNlp:
         nlp = {"x": self.z, "f": J, "g": ca.vertcat(*g), "p": p}
         self.solver_name = SOLVER
         if SOLVER == "ipopt":
-            opts = ipopt_options(ps.solve_budget_s, max_iter, warm=True)
+            opts = ipopt_options(ps.solve_budget_s, max_iter, warm=True,
+                                 acceptable_iter=ACCEPTABLE_ITER)
         elif SOLVER.startswith("sqpmethod"):  # "sqpmethod:<qpsol>", SQP_ITER iterations at most
             opts = {"expand": True, "qpsol": SOLVER.split(":")[1], "max_iter": SQP_ITER,
                     "print_header": False, "print_iteration": False, "print_time": False,
@@ -193,7 +199,7 @@ class SkytetherNlp:
         self.cold_solver = self.solver
         if SOLVER == "ipopt":
             self.cold_solver = ca.nlpsol("skytether_cold", "ipopt", nlp, ipopt_options(
-                ps.solve_budget_s, max_iter, warm=False))
+                ps.solve_budget_s, max_iter, warm=False, acceptable_iter=ACCEPTABLE_ITER))
         self.lbg = np.array(lbg)
         self.ubg = np.array(ubg)
         n = int(self.z.shape[0])
@@ -202,8 +208,18 @@ class SkytetherNlp:
         for k in range(M):
             self.lbx[BLOCK * k + NXS] = -self.phi_max
             self.ubx[BLOCK * k + NXS] = self.phi_max
-        self._warm: tuple[Array, Array, Array] | None = None
         self.v, self.tau = v, tau
+        # the NLP's own discrete dynamics, rolled over the horizon (dynamically consistent
+        # warm starts: a shifted guess otherwise starts with defects of a whole node step)
+        xs, us, ws = ca.SX.sym("x", 4), ca.SX.sym("u"), ca.SX.sym("w", 2)
+        step = ca.Function("F", [xs, us, ws], [rk4(xs, us, dt, v, tau, ws)])
+        self._simulate = step.mapaccum("rollout", M)
+
+    def simulate(self, x0: Array, roll_cmd: Array, wind: tuple[float, float]) -> Array:
+        """States [x, y, ψ, φ] at the M + 1 nodes under the NLP's RK4 with ``roll_cmd`` held."""
+        w = np.repeat(np.asarray(wind, dtype=float).reshape(2, 1), self.M, axis=1)
+        nxt = np.asarray(self._simulate(x0, roll_cmd.reshape(1, -1), w))
+        return np.vstack([x0.reshape(1, 4), nxt.T])
 
     # -- layout helpers --------------------------------------------------------------------
     def unpack(self, zval: Array) -> tuple[Array, Array]:
@@ -224,12 +240,13 @@ class SkytetherNlp:
         return z
 
     def parameters(self, x0: Array, wind: tuple[float, float], weights: tuple[float, float],
-                   zones: Array, origin: tuple[float, float], coef: Array) -> Array:
+                   target: tuple[float, float], zones: Array, origin: tuple[float, float],
+                   coef: Array) -> Array:
         zs = np.full((3, ZONE_SLOTS), 0.0)
         zs[0, :], zs[1, :] = FAR, FAR
         m = min(ZONE_SLOTS, zones.shape[1])
         zs[:, :m] = zones[:, :m]
-        return np.concatenate([x0, wind, weights, zs.ravel(order="F"), origin,
+        return np.concatenate([x0, wind, weights, target, zs.ravel(order="F"), origin,
                                coef.ravel(order="F")])
 
     def solve(self, p: Array, u_prev: float, guess: Array | None, lam_g: Array | None = None,
@@ -259,12 +276,44 @@ class SkytetherNlp:
         return res, zval, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
 
 
+_SHARED: OrderedDict[str, SkytetherNlp] = OrderedDict()
+SHARED_NLPS = 4
+"""Built NLPs kept per process (least recently used first out): missions on one map share one."""
+
+
+def nlp_key(request: MissionRequest, max_iter: int) -> str:
+    """What the built NLP depends on: the stations and area of the map, the vehicle, the horizon
+    settings, the wind speed (it sizes the reachable patch) and the solver set-up; not the target,
+    weights, wind direction, zones or start, which are parameters."""
+    m = request.map
+    return json.dumps([
+        [(s.x_m, s.y_m, s.coverage_radius_m) for s in m.base_stations],
+        m.bounds.model_dump(), request.vehicle.model_dump(),
+        request.planner.model_dump(include={"horizon_steps", "step_s", "arrival_radius_m",
+                                            "solve_budget_s"}),
+        request.wind.speed_m_s, max_iter, SOLVER, ACCEPTABLE_ITER, HEADING_TERM,
+    ], sort_keys=True)
+
+
+def shared_nlp(request: MissionRequest, *, max_iter: int = 60) -> SkytetherNlp:
+    """The NLP for this request's map and settings, built on first use (0.4 s, ~20 MB)."""
+    key = nlp_key(request, max_iter)
+    nlp = _SHARED.get(key)
+    if nlp is None:
+        nlp = SkytetherNlp(request, max_iter=max_iter)
+        _SHARED[key] = nlp
+        while len(_SHARED) > SHARED_NLPS:
+            _SHARED.popitem(last=False)
+    _SHARED.move_to_end(key)
+    return nlp
+
+
 class SkytetherHorizon:
     """Receding-horizon use of :class:`SkytetherNlp`: parameters, slots, warm starts."""
 
     def __init__(self, request: MissionRequest, guidance: Guidance, weights: tuple[float, float],
                  *, max_iter: int = 60) -> None:
-        self.nlp = SkytetherNlp(request, max_iter=max_iter)
+        self.nlp = shared_nlp(request, max_iter=max_iter)
         self.request = request
         self.guidance = guidance
         self.weights = weights
@@ -322,7 +371,9 @@ class SkytetherHorizon:
             x0 = x0.copy()
             x0[2] = ref + (x0[2] - ref + math.pi) % (2 * math.pi) - math.pi
             guess = self._shift(self._z, k, BLOCK, self.M)
-            guess[BLOCK * np.arange(self.M + 1) + 4] = 1.0
+            _st, roll = nlp.unpack(guess)
+            guess = nlp.pack(nlp.simulate(x0, roll, self.request.wind.components_m_s), roll,
+                             u_prev)
             if self._lam_g is not None and self._lam_x is not None:
                 lam_g = self._shift(self._lam_g, k, NXS + ZONE_SLOTS, self.M)
                 lam_x = self._shift(self._lam_x, k, BLOCK, self.M)
@@ -338,6 +389,7 @@ class SkytetherHorizon:
         ox, oy, vals = self.guidance.patch(float(x0[0]), float(x0[1]), nlp.half, self.stride)
         p = nlp.parameters(
             x0, self.request.wind.components_m_s, self.weights,
+            (self.request.target.x_m, self.request.target.y_m),
             self.zone_slots(float(x0[0]), float(x0[1])), (ox, oy), vals,
         )
         cold = self.failures > 0
