@@ -60,6 +60,8 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
     lock = threading.Lock()
     tel_wall: dict[tuple[str, float], float] = {}
     latency: list[float] = []
+    last_misses: dict[str, int] = {}
+    miss_times: list[float] = []  # mission time of each plan that reported a new miss
 
     def on_tel(s: object) -> None:
         t = decode(payload_bytes(s.payload), Telemetry)  # type: ignore[attr-defined]
@@ -71,8 +73,12 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
         p = decode(payload_bytes(s.payload), Plan)  # type: ignore[attr-defined]
         with lock:
             t0 = tel_wall.get((p.mission_id, round(p.valid_from_s, 6)))
-        if t0 is not None and p.valid_from_s > 0:
-            latency.append((now - t0) * 1e3)
+            if t0 is not None and p.valid_from_s > 0:
+                latency.append((now - t0) * 1e3)
+            new = p.solve.deadline_misses_total - last_misses.get(p.mission_id, 0)
+            if new > 0:
+                last_misses[p.mission_id] = p.solve.deadline_misses_total
+                miss_times.extend([p.valid_from_s] * new)
 
     subs = [
         session.declare_subscriber(keys.TELEMETRY_ANY, on_tel),
@@ -133,6 +139,7 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
             "p99": round(percentile(latency, 99), 1),
         },
         "wall_s": round(wall, 1),
+        "miss_mission_times_s": sorted(round(t, 2) for t in miss_times),
         "services": usage,
     }
 
@@ -159,6 +166,8 @@ def main() -> int:
                         f"{row['plan_latency_ms']['p99']} ms, {row['wall_s']} s wall",
                         flush=True,
                     )
+                    if row["miss_mission_times_s"]:
+                        print(f"      misses at mission times {row['miss_mission_times_s']}")
                     for name, u in row["services"].items():  # type: ignore[attr-defined]
                         print(
                             f"      {name:12s} cpu {u['cpu_s']:7.1f} s  peak RSS "

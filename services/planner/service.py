@@ -467,7 +467,9 @@ class PlannerService:
                 return
             m.in_flight_t0 = t_s
             m.next_replan_t = t_s + m.request.planner.replan_period_s
-            fut = self.pool.solve(mid, m.request_json, state, t_s)
+            first = m.sequence_seen < 0 and t_s == 0.0
+            solve = self.pool.solve_first if first else self.pool.solve
+            fut = solve(mid, m.request_json, state, t_s)
             m.in_flight = fut
             if m.status.state == "accepted":
                 m.status = m.status.model_copy(update={"state": "planning"})

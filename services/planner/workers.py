@@ -2,12 +2,19 @@
 
 A worker is a single-process pool started with ``spawn`` (safe beside Zenoh's threads). The
 parent sends (mission id, request JSON, state, time) and gets back the horizon and solve stats.
+
+A mission's first solve also builds its planner (guidance lattice ~0.1 s; the NLP, 0.4 s, once
+per map). Those are paced: at most one first solve per worker is queued at a time, so a burst of
+new missions cannot hold up the replans of the missions already flying on that worker (their
+vehicles wait at the start until their first plan arrives, which is not a missed deadline).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import threading
+from collections import deque
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
@@ -60,6 +67,10 @@ class SolverPool:
         self._workers = [ProcessPoolExecutor(max_workers=1, mp_context=ctx) for _ in range(n)]
         self._load = [0] * n
         self._assigned: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._first_busy = [False] * n
+        self._first_queue: list[deque[tuple[Future[Any], Any, tuple[Any, ...]]]] = [
+            deque() for _ in range(n)]
 
     def warm(self) -> list[int]:
         """Start every worker and import the planner there; returns their PIDs."""
@@ -82,8 +93,53 @@ class SolverPool:
         w = self._workers[self._worker_of(mission_id)]
         return w.submit(_solve, mission_id, request_json, state, t_s)
 
+    def solve_first(
+        self,
+        mission_id: str,
+        request_json: str,
+        state: tuple[float, float, float, float],
+        t_s: float,
+    ) -> Future[dict[str, Any]]:
+        """A mission's first solve (it builds the planner): queued behind the worker's other
+        first solves, never more than one of them in the worker at once."""
+        return self._paced(mission_id, _solve, (mission_id, request_json, state, t_s))
+
+    def _paced(self, mission_id: str, fn: Any, args: tuple[Any, ...]) -> Future[Any]:
+        outer: Future[Any] = Future()
+        i = self._worker_of(mission_id)
+        with self._lock:
+            self._first_queue[i].append((outer, fn, args))
+            start = not self._first_busy[i]
+            self._first_busy[i] = True
+        if start:
+            self._next_first(i)
+        return outer
+
+    def _next_first(self, i: int) -> None:
+        with self._lock:
+            if not self._first_queue[i]:
+                self._first_busy[i] = False
+                return
+            outer, fn, args = self._first_queue[i].popleft()
+        try:
+            inner = self._workers[i].submit(fn, *args)
+        except Exception as exc:  # the pool is shut down or broken
+            outer.set_exception(exc)
+            self._next_first(i)
+            return
+
+        def relay(f: Future[Any]) -> None:
+            try:
+                outer.set_result(f.result())
+            except Exception as exc:  # GuidanceInfeasible and worker errors reach the caller
+                outer.set_exception(exc)
+            self._next_first(i)
+
+        inner.add_done_callback(relay)
+
     def prepare(self, mission_id: str, request_json: str) -> Future[bool]:
-        return self._workers[self._worker_of(mission_id)].submit(_prepare, mission_id, request_json)
+        """Build a mission's planner ahead of need (paced like a first solve)."""
+        return self._paced(mission_id, _prepare, (mission_id, request_json))
 
     def forget(self, mission_id: str) -> None:
         i = self._assigned.pop(mission_id, None)
