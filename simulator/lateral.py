@@ -7,7 +7,7 @@ the left (ψ increasing), so that ψ̇ = g tan φ / v holds with the paper's sig
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 G = 9.80665
 """Standard gravity (m/s²); the paper rounds to 9.81."""
@@ -52,28 +52,33 @@ def rk4_step(
     wind_x_m_s: float = 0.0,
     wind_y_m_s: float = 0.0,
 ) -> LateralState:
-    """One fourth-order Runge–Kutta step with φ_cmd held over the step (zero-order hold)."""
+    """One fourth-order Runge–Kutta step with φ_cmd held over the step (zero-order hold).
 
-    def shifted(k: tuple[float, float, float, float], h: float) -> LateralState:
-        return replace(
-            s,
-            x_m=s.x_m + h * k[0],
-            y_m=s.y_m + h * k[1],
-            psi_rad=s.psi_rad + h * k[2],
-            phi_rad=s.phi_rad + h * k[3],
-        )
-
-    k1 = derivative(s, phi_cmd_rad, p, wind_x_m_s, wind_y_m_s)
-    k2 = derivative(shifted(k1, dt_s / 2), phi_cmd_rad, p, wind_x_m_s, wind_y_m_s)
-    k3 = derivative(shifted(k2, dt_s / 2), phi_cmd_rad, p, wind_x_m_s, wind_y_m_s)
-    k4 = derivative(shifted(k3, dt_s), phi_cmd_rad, p, wind_x_m_s, wind_y_m_s)
-    w = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
-    ks = (k1, k2, k3, k4)
+    Written on plain floats (no intermediate states): the planner checks every plan with ~120
+    of these steps, so this is on the replanning path."""
+    lim = p.bank_limit_rad
+    u = max(-lim, min(lim, phi_cmd_rad))
+    v, tau = p.airspeed_m_s, p.roll_time_constant_s
+    cos, sin, tan = math.cos, math.sin, math.tan
+    x, y, psi, phi = s.x_m, s.y_m, s.psi_rad, s.phi_rad
+    h = dt_s / 2
+    a0, a1, a2, a3 = (v * cos(psi) + wind_x_m_s, v * sin(psi) + wind_y_m_s,
+                      G * tan(phi) / v, (u - phi) / tau)
+    p2, f2 = psi + h * a2, phi + h * a3
+    b0, b1, b2, b3 = (v * cos(p2) + wind_x_m_s, v * sin(p2) + wind_y_m_s,
+                      G * tan(f2) / v, (u - f2) / tau)
+    p3, f3 = psi + h * b2, phi + h * b3
+    c0, c1, c2, c3 = (v * cos(p3) + wind_x_m_s, v * sin(p3) + wind_y_m_s,
+                      G * tan(f3) / v, (u - f3) / tau)
+    p4, f4 = psi + dt_s * c2, phi + dt_s * c3
+    d0, d1, d2, d3 = (v * cos(p4) + wind_x_m_s, v * sin(p4) + wind_y_m_s,
+                      G * tan(f4) / v, (u - f4) / tau)
+    w1, w2 = 1 / 6, 1 / 3
     return LateralState(
-        x_m=s.x_m + dt_s * sum(wi * k[0] for wi, k in zip(w, ks, strict=True)),
-        y_m=s.y_m + dt_s * sum(wi * k[1] for wi, k in zip(w, ks, strict=True)),
-        psi_rad=s.psi_rad + dt_s * sum(wi * k[2] for wi, k in zip(w, ks, strict=True)),
-        phi_rad=s.phi_rad + dt_s * sum(wi * k[3] for wi, k in zip(w, ks, strict=True)),
+        x_m=x + dt_s * (w1 * a0 + w2 * b0 + w2 * c0 + w1 * d0),
+        y_m=y + dt_s * (w1 * a1 + w2 * b1 + w2 * c1 + w1 * d1),
+        psi_rad=psi + dt_s * (w1 * a2 + w2 * b2 + w2 * c2 + w1 * d2),
+        phi_rad=phi + dt_s * (w1 * a3 + w2 * b3 + w2 * c3 + w1 * d3),
     )
 
 
