@@ -16,9 +16,10 @@ from services.cli.common import CliError, handles_errors, load_model, print_json
 from services.runner import default_instance, run_router, serve_forever
 
 SERVICES = ("planner", "vehicle", "recorder", "exporter")
-MISSIONS_PER_WORKER = 5
-"""Default admission limit: measured on 2 cores, 10 missions on 2 workers missed 0.6 % of
-replan deadlines and 20 missed half of them (benchmarks/load.py, docs/benchmarks.md)."""
+MISSIONS_PER_WORKER = 10
+"""Default admission limit per solver worker: on 2 cores one planner with 2 workers flew 20
+missions at the 0.25 s replan period with 0-2 misses in ~5,000 solves (benchmarks/load.py,
+docs/benchmarks.md); past that, `busy` instead of silently late plans."""
 
 
 def _router(args: argparse.Namespace) -> int:
@@ -33,9 +34,10 @@ def _serve(args: argparse.Namespace) -> int:
         if name == "planner":
             from services.planner.service import PlannerService
 
-            svc = PlannerService(
-                session, instance, workers=args.workers, max_missions=args.max_missions
-            )
+            limit = args.max_missions
+            if limit is None:
+                limit = MISSIONS_PER_WORKER * args.workers
+            svc = PlannerService(session, instance, workers=args.workers, max_missions=limit)
             svc.start()
             return svc.stop
         if name == "vehicle":
@@ -334,8 +336,9 @@ def register(sub: Any) -> None:
     s.add_argument(
         "--max-missions",
         type=int,
-        default=24,
-        help="planner: missions flown at once before new ones get `busy`",
+        default=None,
+        help=f"planner: missions flown at once before new ones get `busy` (default "
+        f"{MISSIONS_PER_WORKER} per worker)",
     )
     s.add_argument("--speed", type=float, default=1.0, help="vehicle: ×real time")
     s.add_argument(
