@@ -138,6 +138,44 @@ def test_missions_on_one_map_share_one_built_nlp_and_each_flies_its_own_target()
         assert m.reached and m.nfz_incursions == 0
 
 
+def test_fallback_rechecks_the_shifted_plan_from_the_measured_state():
+    """A solver failure with the aircraft off its last plan: the shifted previous commands,
+    flown from where the aircraft really is, would enter the zone, so the fallback is the safe
+    turn instead; whichever is chosen, its rollout from the measured state clears every zone."""
+    from planners.trajectory.fallback import rollout, zones_clear
+
+    req = small_request(zones=[(235.0, 250.0, 25.0)], weights=(0.99, 0.01), start=(120.0, 250.0))
+    planner = MissionPlanner(req)
+    first = planner.plan(LateralState(req.start.x_m, req.start.y_m, 0.0), 0.0)
+    assert not first.stats.fallback
+
+    def broken(*_a, **_k):
+        raise RuntimeError("injected evaluation error")
+
+    planner.horizon.solve = broken  # type: ignore[method-assign]
+    t = 1.0
+    k = round(t / first.dt_s)
+    node = first.states[k]
+    unsafe = None
+    for dy in np.arange(-60.0, 61.0, 5.0):
+        s = LateralState(float(node[0]), float(node[1] + dy), float(node[2]), float(node[3]))
+        fine: list[tuple[float, float]] = []
+        rollout(s, first.roll_cmd[k:], first.dt_s, req, fine)
+        if not zones_clear(np.array(fine), req, tol_m=0.0):
+            unsafe = s
+            break
+    assert unsafe is not None  # some drift makes the old commands unsafe
+    out = planner.plan(unsafe, t)
+    assert out.stats.fallback and "safe turn" in out.stats.status
+    fine = []
+    rollout(unsafe, out.roll_cmd, out.dt_s, req, fine)
+    assert zones_clear(np.array(fine), req, tol_m=0.0)
+    # on its own path the shifted plan is still the fallback of choice
+    planner.last = first
+    out2 = planner.plan(LateralState(*map(float, first.states[k])), t)
+    assert "shifted previous solution" in out2.stats.status
+
+
 def test_plan_outcome_api():
     req = small_request(seed=3)
     planner = MissionPlanner(req)

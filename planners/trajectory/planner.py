@@ -174,20 +174,25 @@ class MissionPlanner:
         solve_ms = res.solve_ms if res is not None else 0.0
         iters = res.iterations if res is not None else 0
         if prev is not None and prev.dt_s == self.dt_s:
-            k = math.floor((t_s - prev.t0_s) / prev.dt_s + 1e-9)
-            if 0 <= k < prev.roll_cmd.size:
-                states = prev.states[k:k + n + 1].copy()
-                cmds = prev.roll_cmd[k:k + n].copy()
+            # the previous commands on a grid starting now (what is checked is what is flown)
+            left = math.floor((prev.end_s - t_s) / self.dt_s + 1e-9)
+            if left > 0:
+                cmds = np.array([prev.roll_cmd_rad(t_s + j * self.dt_s)
+                                 for j in range(min(n, left))])
                 missing = n - cmds.size
+                t0 = t_s
                 if missing > 0:
-                    ext_s, ext_c = safe_turn(_lateral(states[-1]), self.request, missing,
-                                             self.dt_s)
-                    states = np.vstack([states, ext_s[1:]])
-                    cmds = np.concatenate([cmds, ext_c])
-                states[0] = x0
-                kind = "shifted previous solution"
-                t0 = prev.t0_s + k * prev.dt_s
-                return self._fb_outcome(t0, states, cmds, status, solve_ms, iters, kind)
+                    # beyond the previous horizon: the best constant turn from where it ends
+                    end = rollout(state, cmds, self.dt_s, self.request)[-1]
+                    _s, ext = safe_turn(_lateral(end), self.request, missing, self.dt_s)
+                    cmds = np.concatenate([cmds, ext])
+                # flown from the measured state, the shifted commands must still clear every
+                # zone (the aircraft may have drifted, or the tail may be an earlier fallback's)
+                fine: list[tuple[float, float]] = []
+                states = rollout(state, cmds, self.dt_s, self.request, fine)
+                if zones_clear(np.array(fine), self.request, tol_m=0.0):
+                    kind = "shifted previous solution"
+                    return self._fb_outcome(t0, states, cmds, status, solve_ms, iters, kind)
         states, cmds = safe_turn(state, self.request, n, self.dt_s)
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
 
