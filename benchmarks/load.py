@@ -102,6 +102,7 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
         completed = sum(1 for f in followers if f.final and f.final.state == "completed")
         misses = solves = 0
         incursions = 0
+        unsafe: list[str] = []
         for f, r in zip(followers, reqs, strict=True):
             if f.final is None:
                 continue
@@ -111,6 +112,8 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
             if f.final.metrics is not None:
                 solves += f.final.metrics.solves
                 incursions += f.final.metrics.nfz_incursions
+                if f.final.metrics.nfz_incursions:
+                    unsafe.append(r.mission_id)
         usage = {
             name: {
                 "cpu_s": round(cpu_seconds(pid) - cpu0[name], 1),
@@ -134,6 +137,7 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
         "deadline_misses": misses,
         "solves": solves,
         "incursions": incursions,
+        "missions_with_incursions": unsafe,
         "plan_latency_ms": {
             "p50": round(percentile(latency, 50), 1),
             "p99": round(percentile(latency, 99), 1),
