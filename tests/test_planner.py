@@ -228,3 +228,47 @@ def test_default_mission_via_cli_json():
     straight = (math.hypot(900.0, 900.0) - 15.0) / V
     assert straight < m["flight_time_s"] < 1.25 * straight
     assert m["disconnection_time_s"] < m["flight_time_s"]
+
+
+def test_dubins_to_point_closed_forms_and_the_smoothed_table():
+    """The terminal approach term's distance (turn, then straight; a point inside the turning
+    circle goes round the opposite one) and its smoothed B-spline table agree away from the
+    turning circles."""
+    from planners.trajectory.skytether_nlp import dubins_table, dubins_to_point
+
+    R = 95.0
+
+    def d(f: float, left: float) -> float:
+        return float(dubins_to_point(np.array(f), np.array(left), R))
+
+    assert d(500.0, 0.0) == pytest.approx(500.0)
+    assert d(R, R) == pytest.approx(0.5 * math.pi * R)  # a quarter circle
+    assert d(R, -R) == pytest.approx(0.5 * math.pi * R)  # mirrored
+    assert d(0.0, 2 * R) == pytest.approx(math.pi * R)  # a half circle
+    assert d(-500.0, 0.0) > 500.0 + math.pi * R  # behind: turn round first
+    assert d(0.0, 10.0) > 1.8 * math.pi * R  # abeam inside the circle: a loop
+    table = dubins_table(R, 11.0)  # to come within 11 m of the point
+    for f, left in ((400.0, 30.0), (-300.0, 120.0), (150.0, -250.0), (20.0, 60.0)):
+        assert float(table([f, left])) == pytest.approx(d(f, left) - 11.0, rel=0.03, abs=3.0)
+    # the smoothing blurs the loops on either side into the short straight-ahead wedge: within
+    # ~50 m of the aircraft the table overestimates (the horizon's arrival indicator decides)
+    assert float(table([60.0, 0.0])) == pytest.approx(49.0, abs=4.0)
+
+
+def test_approach_excess_prices_what_the_turn_radius_and_the_wind_add():
+    """Heading at the target the wind-corrected Dubins time equals the heading-free time; with
+    the target abeam, inside the downwind turn, the excess is most of a loop."""
+    from planners.trajectory import skytether_nlp as sn
+
+    q, t, w = ca.SX.sym("q", 4), ca.SX.sym("t", 2), ca.SX.sym("w", 2)
+    R = 95.4
+    free = sn.intercept_time(q, t, w, V, R, 11.0, False)
+    f = ca.Function("f", [q, t, w], [sn.intercept_time(q, t, w, V, R, 11.0, True, free) - free,
+                                     free])
+    wind = (5.0, 5.0 * math.sqrt(3.0))  # 10 m/s towards 60°
+    ex, tf = (float(a) for a in f([950.0, 100.0, math.radians(90.0), 0.0], [950.0, 250.0], wind))
+    assert ex < 0.1 * tf  # the ground track curves a little (crab): not a turn
+    ex_calm, tf_calm = (float(a) for a in f([0.0, 0.0, 0.0, 0.0], [400.0, 0.0], (0.0, 0.0)))
+    assert tf_calm == pytest.approx(389.0 / V, rel=1e-3) and abs(ex_calm) < 0.1
+    ex_abeam, _ = (float(a) for a in f([950.0, 100.0, 0.0, 0.0], [950.0, 250.0], wind))
+    assert ex_abeam > 0.5 * 2 * math.pi * R / V

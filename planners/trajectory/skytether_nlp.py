@@ -4,7 +4,7 @@ Same horizon as the paper (N·Ts = 6 s by default) but M = N·Ts / Δ shooting i
 Δ = ``NODE_STEP_S`` (0.25 s) with RK4, φ_cmd as the control (eq. 48), and the objective in
 physical units, consistent with the global guidance (a Bellman split of the same cost):
 
-    J = Σ_k Δ · (W_o1 + W_o2 · o(p)) · A  +  A_M · V(x_M, y_M)
+    J = Σ_k Δ · (W_o1 + W_o2 · o(p)) · A  +  A_M · [V(x_M, y_M) + H(x_M, y_M, ψ_M)]
 
 o is the best-server outage o(p) = Π_i (1 − σ((r_i² − χ_i²)/(2 r_i s))) (zero inside any
 coverage disc, one far from all: no dilution by the number of stations, cf. eq. 31); A is an
@@ -12,8 +12,11 @@ augmented state (like the paper's J, eq. 30), A_{k+1} = A_k (1 − σ_arrive(p_{
 zero once the horizon passes within the arrival radius, so reaching the target inside the horizon
 ends all further cost (the terminal approach flies through the target instead of ending the
 horizon near it); V is the guidance cost-to-go, a cubic B-spline patch around the aircraft
-(parameters). No-fly zones (eq. 50) are hard constraints for the K zones the horizon can reach
-(fixed slots, parameters); the area (eq. 49, the §4 rectangle) is a soft quadratic penalty; a
+(parameters). H prices the heading V ignores: far from the target a local proxy (the heading
+term), within a few turn radii of it and with a clear line of sight the turn-radius excess of the
+wind-corrected Dubins time to the target (the terminal approach, see ``intercept_time``).
+No-fly zones (eq. 50) are hard constraints for the K zones the horizon can reach (fixed slots,
+parameters); the area (eq. 49, the §4 rectangle) is a soft quadratic penalty until arrival; a
 small rate penalty on φ_cmd (eq. 36's R) uses the previous command as a state, so the problem
 is stage-structured (IPOPT, or FATROP).
 """
@@ -23,9 +26,11 @@ from __future__ import annotations
 import json
 import math
 from collections import OrderedDict
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy.ndimage import gaussian_filter, minimum_filter
 
 from planners.guidance import Guidance
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
@@ -34,9 +39,24 @@ from schemas.mission import MissionRequest
 
 NODE_STEP_S = 0.25
 HORIZON_FACTOR = 1.0
+"""The skytether horizon is this multiple of N·Ts (the paper's 6 s)."""
 HEADING_TERM = 1.5
 """Weight of the terminal heading term (0 turns it off)."""
-"""The skytether horizon is this multiple of N·Ts (the paper's 6 s)."""
+APPROACH_TURNS = 3.0
+"""Within about this many (air) turn radii of the target the terminal heading term gives way to
+the turn-radius excess of the wind-corrected Dubins time to the target (0 turns it off)."""
+APPROACH_BLEND_TURNS = 0.75
+"""Width of that hand-over (turn radii)."""
+SIGHT_MARGIN_M = 10.0
+SIGHT_SOFTNESS_M = 10.0
+"""The approach term fades out as the segment to the target comes within ~this of a zone."""
+INTERCEPT_ITER = 3
+"""Fixed-point steps of the intercept time under wind (contraction factor W/v ≈ 0.43)."""
+INTERCEPT_DAMPING = 0.7
+"""The Dubins intercept iterates from the heading-free time, damped (D is steep at the circles)."""
+DUBINS_CELL_M = 5.0
+DUBINS_EXTENT_TURNS = 5.0
+DUBINS_SMOOTH_M = 7.5
 ZONE_SLOTS = 8
 PATCH_SPACING_M = 20.0
 COVERAGE_SOFTNESS_M = 5.0
@@ -45,6 +65,8 @@ DISCRETISATION_MARGIN_M = 1.0
 RATE_WEIGHT = 0.02
 BOX_WEIGHT = 1.0
 BOX_MARGIN_M = 5.0
+BOX_UNTIL_ARRIVAL = True
+"""The soft area penalty is weighted by A (not yet arrived)."""
 FAR = 1e6
 SOLVER = "ipopt"
 """``ipopt`` or ``sqpmethod:<qpsol>`` (qpoases, osqp, qrqp, ...); see benchmarks/planner.py."""
@@ -62,7 +84,7 @@ NXS = 6
 """Stage state: x, y, ψ, φ, A (not yet arrived), u⁻ (previous command)."""
 BLOCK = NXS + 1
 ARRIVAL_MARGIN_M = 4.0
-ARRIVAL_SOFTNESS_M = 0.75
+ARRIVAL_SOFTNESS_M = 2.0
 
 
 class SkytetherNlp:
@@ -152,12 +174,18 @@ class SkytetherNlp:
                 J = J + dt * (w_t + w_c * outage(xk)) * xk[4]
                 J = J + scale * RATE_WEIGHT * (U[k] - xk[5]) ** 2 / dt
             if k > 0:
+                # the area (eq. 49) binds until arrival: past the target the horizon's remaining
+                # nodes are not flown (the mission ends), and penalising them bent the approach
+                # away from targets near the map's edge (the default target is 50 m from two)
+                box = ca.SX(0.0)
                 for e in (b.x_min_m + BOX_MARGIN_M - xk[0], xk[0] - b.x_max_m + BOX_MARGIN_M,
                           b.y_min_m + BOX_MARGIN_M - xk[1], xk[1] - b.y_max_m + BOX_MARGIN_M):
-                    J = J + scale * BOX_WEIGHT * ca.fmax(e, 0.0) ** 2
+                    box = box + ca.fmax(e, 0.0) ** 2
+                J = J + scale * BOX_WEIGHT * (xk[4] if BOX_UNTIL_ARRIVAL else 1.0) * box
         qM = X[M]
         VM = value(qM)
         J = J + qM[4] * VM
+        heading_term = ca.SX(0.0)
         if HEADING_TERM:
             # heading-aware cost-to-go: V ignores ψ; a terminal heading away from the descent
             # direction −∇V costs about R_turn·|∇V|·(1 − cos Δψ) (a U-turn ≈ 2 R_turn of flight)
@@ -166,7 +194,28 @@ class SkytetherNlp:
             vgy = v * ca.sin(qM[2]) + wind[1]
             gnorm = ca.sqrt(gV[0] ** 2 + gV[1] ** 2 + 1e-10)
             along = (gV[0] * vgx + gV[1] * vgy) / ca.sqrt(vgx**2 + vgy**2 + 1e-6)
-            J = J + qM[4] * HEADING_TERM * veh.turn_radius_m * (gnorm + along)
+            heading_term = HEADING_TERM * veh.turn_radius_m * (gnorm + along)
+        if APPROACH_TURNS:
+            # near the target: what the turn radius adds to the time to the target, from the
+            # wind-corrected Dubins time (turn, then straight) minus the heading-free time,
+            # priced at the local cost rate W_o1 + W_o2·o
+            R = veh.turn_radius_m
+            free = intercept_time(qM, tgt, wind, v, R, r_arr, False)
+            excess = intercept_time(qM, tgt, wind, v, R, r_arr, True, free) - free
+            dist = ca.sqrt((tgt[0] - qM[0]) ** 2 + (tgt[1] - qM[1]) ** 2 + 1e-6)
+            near = 0.5 * (1 - ca.tanh((dist - APPROACH_TURNS * R) / (APPROACH_BLEND_TURNS * R)))
+            # only with a clear line of sight to the target: behind a zone the way round is
+            # the guidance's (V and the heading term), not a straight approach
+            for j in range(ZONE_SLOTS):
+                ex_, ey_ = tgt[0] - qM[0], tgt[1] - qM[1]
+                u = ((zones[0, j] - qM[0]) * ex_ + (zones[1, j] - qM[1]) * ey_) / (dist**2)
+                u = ca.fmin(ca.fmax(u, 0.0), 1.0)
+                gap = ca.sqrt((zones[0, j] - qM[0] - u * ex_) ** 2
+                              + (zones[1, j] - qM[1] - u * ey_) ** 2 + 1e-6) - zones[2, j]
+                near = near * 0.5 * (1 + ca.tanh((gap - SIGHT_MARGIN_M) / SIGHT_SOFTNESS_M))
+            rate = w_t + w_c * outage(qM)
+            heading_term = near * rate * excess + (1 - near) * heading_term
+        J = J + qM[4] * heading_term
         self.equality = equality
 
         stages: list[ca.SX] = []
@@ -276,6 +325,69 @@ class SkytetherNlp:
         return res, zval, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
 
 
+def dubins_to_point(fwd: Array, left: Array, R: float) -> Array:
+    """Shortest length from the origin heading +x to the points (fwd, left) with turn radius R,
+    free final heading: turn towards the point's side, then straight (CS); a point inside that
+    turning circle is reached around the opposite circle (an upper bound on the CC path)."""
+    side = np.abs(left)
+
+    def cs(cy: float) -> Array:
+        dc2 = fwd**2 + (side - cy) ** 2
+        straight = np.sqrt(np.maximum(dc2 - R * R, 0.0))
+        spread = np.arctan2(straight, R)  # acos(R / d_c)
+        if cy > 0:  # counter-clockwise around (0, R), towards the point
+            arc = np.mod(np.arctan2(side - cy, fwd) - spread + 0.5 * math.pi, 2 * math.pi)
+        else:  # clockwise around (0, −R), away from the point
+            arc = np.mod(0.5 * math.pi - np.arctan2(side - cy, fwd) - spread, 2 * math.pi)
+        arc = np.where(arc > 2 * math.pi - 1e-6, 0.0, arc)  # −0 wraps to 2π: straight ahead
+        return np.asarray(R * arc + straight)
+
+    inside = fwd**2 + (side - R) ** 2 < R * R
+    return np.where(inside, cs(-R), cs(R))
+
+
+@lru_cache(maxsize=8)
+def dubins_table(R: float, r: float) -> ca.Function:
+    """D_r(fwd, left): the shortest length to come within r of the point (a minimum filter of
+    :func:`dubins_to_point` over the disc, so a point already within r costs nothing), on a
+    DUBINS_CELL_M grid over ±DUBINS_EXTENT_TURNS·R, smoothed (Gaussian, DUBINS_SMOOTH_M): the
+    NLP sees a C² surrogate of a function that jumps by a loop across the turning circles;
+    fitted by CasADi's cubic B-spline (evaluated locally)."""
+    half = math.ceil(DUBINS_EXTENT_TURNS * R / DUBINS_CELL_M)
+    g = DUBINS_CELL_M * np.arange(-half, half + 1)
+    F, L = np.meshgrid(g, g, indexing="ij")
+    k = math.floor(r / DUBINS_CELL_M)
+    u = np.arange(-k, k + 1)
+    disc = np.hypot(u[:, None], u[None, :]) * DUBINS_CELL_M <= r
+    D = minimum_filter(dubins_to_point(F, L, R), footprint=disc, mode="nearest")
+    D = gaussian_filter(D, DUBINS_SMOOTH_M / DUBINS_CELL_M, mode="nearest")
+    return ca.interpolant("dubins", "bspline", [g, g], D.ravel(order="F"))
+
+
+def intercept_time(q: ca.SX, tgt: ca.SX, wind: ca.SX, v: float, R: float, r: float,
+                   turns: bool, start: ca.SX | None = None) -> ca.SX:
+    """Time to come within r of the target from state q = [x, y, ψ, …] under the steady wind:
+    in the air mass the target drifts at −W, so T solves D(target − q − W·T) = v·T (eq. 26–29);
+    D is the Dubins distance (``turns``; beyond the table, extended radially) or the straight
+    distance (heading-free). The Dubins iteration starts from ``start`` (the heading-free time,
+    a lower bound) and is damped."""
+    c, s = ca.cos(q[2]), ca.sin(q[2])
+    rx, ry = tgt[0] - q[0], tgt[1] - q[1]
+    table = dubins_table(R, r)
+    lim = DUBINS_CELL_M * (math.ceil(DUBINS_EXTENT_TURNS * R / DUBINS_CELL_M) - 2)
+    T = ca.SX(0.0) if start is None else start
+    for _ in range(INTERCEPT_ITER + 1):
+        ax, ay = rx - wind[0] * T, ry - wind[1] * T
+        n = ca.sqrt(ax**2 + ay**2 + 1e-6)
+        if turns:
+            shrink = ca.fmin(1.0, lim / n)
+            d = table(ca.vertcat(c * ax + s * ay, -s * ax + c * ay) * shrink) + n * (1 - shrink)
+            T = (1 - INTERCEPT_DAMPING) * T + INTERCEPT_DAMPING * d / v
+        else:
+            T = ca.sqrt((n - r) ** 2 + 1.0) / v  # smooth max(n − r, 0)
+    return T
+
+
 _SHARED: OrderedDict[str, SkytetherNlp] = OrderedDict()
 SHARED_NLPS = 4
 """Built NLPs kept per process (least recently used first out): missions on one map share one."""
@@ -292,6 +404,9 @@ def nlp_key(request: MissionRequest, max_iter: int) -> str:
         request.planner.model_dump(include={"horizon_steps", "step_s", "arrival_radius_m",
                                             "solve_budget_s"}),
         request.wind.speed_m_s, max_iter, SOLVER, ACCEPTABLE_ITER, HEADING_TERM,
+        APPROACH_TURNS, APPROACH_BLEND_TURNS, SIGHT_MARGIN_M, SIGHT_SOFTNESS_M, INTERCEPT_ITER,
+        INTERCEPT_DAMPING, BOX_UNTIL_ARRIVAL, DUBINS_CELL_M, DUBINS_EXTENT_TURNS, DUBINS_SMOOTH_M,
+        ARRIVAL_MARGIN_M, ARRIVAL_SOFTNESS_M,
     ], sort_keys=True)
 
 
