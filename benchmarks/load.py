@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _stack import cpu_seconds, peak_rss_mb, percentile, start_stack, stop_stack
 
+from planners.escape import check_start_escape
 from planners.scenarios import default_mission
 from schemas import MissionRequest, Plan, Telemetry
 from services.bus import keys
@@ -45,10 +46,13 @@ def missions(k: int, tag: str) -> list[MissionRequest]:
         }
         doc["target"] = {"x_m": 950.0 - 250.0 * f, "y_m": 250.0 - 30.0 * ((i * 3) % 5)}
         try:
-            out.append(MissionRequest.model_validate(doc))
+            req = MissionRequest.model_validate(doc)
+            if check_start_escape(req) is not None:  # heading into a zone it cannot avoid
+                raise ValueError("start")
         except ValueError:  # a start or target in a zone: keep the default ones
             doc["start"], doc["target"] = base.start.model_dump(), base.target.model_dump()
-            out.append(MissionRequest.model_validate(doc))
+            req = MissionRequest.model_validate(doc)
+        out.append(req)
     return out
 
 

@@ -176,6 +176,19 @@ def test_fallback_rechecks_the_shifted_plan_from_the_measured_state():
     assert "shifted previous solution" in out2.stats.status
 
 
+def test_a_start_heading_into_a_zone_it_cannot_avoid_is_refused_by_name():
+    """22 m from a 15 m zone (r_uav 5 m), heading at it: every turn enters it within a second,
+    so the planner refuses the mission naming ``start`` instead of flying into the zone."""
+    from planners.escape import check_start_escape, start_escape_clearance
+
+    bad = small_request(zones=[(250.0, 250.0, 15.0)], start=(228.0, 250.0), heading=0.0)
+    assert start_escape_clearance(bad) < 0
+    with pytest.raises(GuidanceInfeasible, match="^start: every turn"):
+        MissionPlanner(bad)
+    ok = small_request(zones=[(250.0, 250.0, 15.0)], start=(228.0, 250.0), heading=180.0)
+    assert check_start_escape(ok) is None and start_escape_clearance(ok) > 0
+
+
 def test_plan_outcome_api():
     req = small_request(seed=3)
     planner = MissionPlanner(req)

@@ -151,6 +151,13 @@ def test_bad_input_gets_structured_errors_while_good_missions_fly(
             (b'{"a": "' + b"x" * (1 << 20) + b'"}', "payload_too_large", None),
             (json.dumps([[[[[[[[[[]]]]]]]]]]).encode(), "invalid_request", None),
             (json.dumps(doc | {"start": "north"}).encode(), "invalid_request", "start"),
+            # a valid start pose 22 m from a zone, heading into it: no turn can avoid it
+            (
+                json.dumps(doc | {"mission_id": "bad-start", "start": {
+                    "x_m": 300.0, "y_m": -560.0, "heading_deg": 45.0}}).encode(),
+                "infeasible",
+                "start",
+            ),
         ]
         for payload, code, field in cases:
             kind, reply = raw_get(session, keys.SUBMIT, payload)

@@ -13,7 +13,8 @@ from typing import Protocol
 import numpy as np
 
 from planners.ahp import resolve_weights
-from planners.guidance import Guidance
+from planners.escape import check_start_escape
+from planners.guidance import Guidance, GuidanceInfeasible
 from planners.trajectory.base import BUDGET, Array, HorizonSolution
 from planners.trajectory.fallback import away_turn_sign, rollout, safe_turn, zones_clear
 from schemas.messages import HorizonState, SolveStats
@@ -99,6 +100,9 @@ class MissionPlanner:
 
     def __init__(self, request: MissionRequest, *, max_iter: int | None = None) -> None:
         self.request = request
+        unflyable = check_start_escape(request)
+        if unflyable is not None:  # no command can keep the aircraft out of the zone ahead
+            raise GuidanceInfeasible(unflyable)
         w = resolve_weights(request)
         self.weights = (w.w_target, w.w_connectivity)
         self.preset = request.planner.preset

@@ -21,6 +21,7 @@ from typing import Any
 
 import zenoh
 
+from planners.escape import check_start_escape
 from planners.guidance import GuidanceInfeasible
 from planners.metrics import mission_metrics
 from schemas import (
@@ -225,6 +226,14 @@ class PlannerService:
                     mid,
                 )
             mine = owner(mid, self.live) == self.instance
+            unflyable = check_start_escape(req)
+            if unflyable is not None:
+                return (
+                    None,
+                    ErrorReply(code="infeasible", field="start", mission_id=mid,
+                               message=unflyable),
+                    mid,
+                )
             active = sum(
                 1
                 for m in self.missions.values()
