@@ -16,7 +16,9 @@ bound on what any path on the graph can do).
 
 from __future__ import annotations
 
+import json
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,15 +116,44 @@ def _rasters(request: MissionRequest, inflate_m: float
     return blocked.astype(float), cov.astype(float), b.x_min_m, b.y_min_m, nx, ny
 
 
+_LATTICES: OrderedDict[str, Lattice] = OrderedDict()
+SHARED_LATTICES = 8
+"""Scored lattices kept per process: missions on one map and wind share one (the target enters
+only through Dijkstra), so a new mission costs a graph search, not a re-scoring (~0.1 s, 4.6 MB
+on the default map)."""
+
+
 def build_lattice(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: float = 8.0,
                   wind: tuple[float, float] | None = None) -> Lattice:
-    """Score every lattice edge for this map, wind and clearance margin."""
+    """Score every lattice edge for this map, wind and clearance margin (shared, read-only)."""
+    m = request.map
+    w = wind if wind is not None else request.wind.components_m_s
+    key = json.dumps([
+        m.bounds.model_dump(), [(z.x_m, z.y_m, z.radius_m) for z in m.no_fly_zones],
+        [(st.x_m, st.y_m, st.coverage_radius_m) for st in m.base_stations],
+        request.vehicle.safety_radius_m, request.vehicle.airspeed_m_s, spacing_m, margin_m,
+        list(w)], sort_keys=True)
+    lat = _LATTICES.get(key)
+    if lat is None:
+        lat = _score_lattice(request, spacing_m=spacing_m, margin_m=margin_m, wind=w)
+        for arr in (lat.src, lat.dst, lat.time_s, lat.outage_s, lat.node_free,
+                    lat.node_covered):
+            arr.setflags(write=False)
+        _LATTICES[key] = lat
+        while len(_LATTICES) > SHARED_LATTICES:
+            _LATTICES.popitem(last=False)
+    _LATTICES.move_to_end(key)
+    return lat
+
+
+def _score_lattice(request: MissionRequest, *, spacing_m: float, margin_m: float,
+                   wind: tuple[float, float]) -> Lattice:
     b = request.map.bounds
     nx = math.floor((b.x_max_m - b.x_min_m) / spacing_m) + 1
     ny = math.floor((b.y_max_m - b.y_min_m) / spacing_m) + 1
     inflate = request.vehicle.safety_radius_m + margin_m
     blocked, cov, rx0, ry0, rnx, rny = _rasters(request, inflate)
-    wx, wy = wind if wind is not None else request.wind.components_m_s
+    wx, wy = wind
 
     def lookup(r: Array, px: NDArray[np.floating], py: NDArray[np.floating]) -> Array:
         i = np.clip(np.rint((px - rx0) / RASTER_M).astype(int), 0, rnx - 1)

@@ -19,6 +19,7 @@ from schemas.mission import (
     ObjectiveWeights,
     Point2,
     StartPose,
+    WindSpec,
 )
 
 V = 23.15
@@ -110,3 +111,17 @@ def test_max_outage_bound_met_or_a_clear_infeasible_reason():
         update={"max_outage_s": 1.0})})
     with pytest.raises(GuidanceInfeasible, match=r"planner\.max_outage_s"):
         Guidance(tight, w)
+
+
+def test_missions_on_one_map_and_wind_share_one_scored_lattice():
+    """The lattice is scored once per map, wind and margin; each mission only searches it."""
+    a = default_mission()
+    b = a.model_copy(update={"target": a.target.model_copy(update={"x_m": 600.0})})
+    ga = Guidance(a, ObjectiveWeights(w_target=0.1, w_connectivity=0.9))
+    gb = Guidance(b, ObjectiveWeights(w_target=0.9, w_connectivity=0.1))
+    assert ga.lattice is gb.lattice
+    assert not ga.lattice.time_s.flags.writeable  # shared, so read-only
+    assert ga.goal != gb.goal and not np.array_equal(ga.value, gb.value)
+    windy = a.model_copy(update={"wind": WindSpec(speed_m_s=8.0, towards_deg=30.0)})
+    assert Guidance(windy, ObjectiveWeights(w_target=0.1, w_connectivity=0.9)).lattice \
+        is not ga.lattice
