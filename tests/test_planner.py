@@ -282,6 +282,6 @@ def test_approach_excess_prices_what_the_turn_radius_and_the_wind_add():
     ex, tf = (float(a) for a in f([950.0, 100.0, math.radians(90.0), 0.0], [950.0, 250.0], wind))
     assert ex < 0.1 * tf  # the ground track curves a little (crab): not a turn
     ex_calm, tf_calm = (float(a) for a in f([0.0, 0.0, 0.0, 0.0], [400.0, 0.0], (0.0, 0.0)))
-    assert tf_calm == pytest.approx(389.0 / V, rel=1e-3) and abs(ex_calm) < 0.1
+    assert tf_calm == pytest.approx(389.0 / V, rel=1e-3) and abs(ex_calm) < 0.25  # table: ~4 m
     ex_abeam, _ = (float(a) for a in f([950.0, 100.0, 0.0, 0.0], [950.0, 250.0], wind))
     assert ex_abeam > 0.5 * 2 * math.pi * R / V

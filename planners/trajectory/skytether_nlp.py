@@ -54,7 +54,7 @@ INTERCEPT_ITER = 3
 """Fixed-point steps of the intercept time under wind (contraction factor W/v ≈ 0.43)."""
 INTERCEPT_DAMPING = 0.7
 """The Dubins intercept iterates from the heading-free time, damped (D is steep at the circles)."""
-DUBINS_CELL_M = 5.0
+DUBINS_CELL_M = 7.5
 DUBINS_EXTENT_TURNS = 5.0
 DUBINS_SMOOTH_M = 7.5
 ZONE_SLOTS = 8
