@@ -183,7 +183,7 @@ def test_a_start_heading_into_a_zone_it_cannot_avoid_is_refused_by_name():
 
     bad = small_request(zones=[(250.0, 250.0, 15.0)], start=(228.0, 250.0), heading=0.0)
     assert start_escape_clearance(bad) < 0
-    with pytest.raises(GuidanceInfeasible, match="^start: every turn"):
+    with pytest.raises(GuidanceInfeasible, match=r"^start: every turn"):
         MissionPlanner(bad)
     ok = small_request(zones=[(250.0, 250.0, 15.0)], start=(228.0, 250.0), heading=180.0)
     assert check_start_escape(ok) is None and start_escape_clearance(ok) > 0
