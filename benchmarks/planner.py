@@ -21,6 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from planners import guidance
 from planners.metrics import percentiles
 from planners.scenarios import default_mission
 from planners.trajectory import (
@@ -44,13 +45,18 @@ def main() -> int:
     req.planner.preset = args.preset
     if args.budget is not None:
         req.planner.solve_budget_s = args.budget
-    builds, colds = [], []
+    builds, shared_builds, colds = [], [], []
     planner = None
     try:
         for _ in range(max(1, args.builds)):
+            skytether_nlp._SHARED.clear()  # a map never seen: NLP and lattice built
+            guidance._LATTICES.clear()
             t0 = time.perf_counter()
             planner = MissionPlanner(req)
             builds.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()  # another mission on the same map: both shared
+            planner = MissionPlanner(req)
+            shared_builds.append(time.perf_counter() - t0)
             s = LateralState(req.start.x_m, req.start.y_m, math.radians(req.start.heading_deg))
             out = planner.plan(s, 0.0)
             colds.append(out.stats.solve_ms)
@@ -72,6 +78,7 @@ def main() -> int:
         "warm_p90_ms": percentiles(warm).get("p90"),
         "cold_ms": statistics.median(colds),
         "build_s": statistics.median(builds),
+        "build_shared_s": statistics.median(shared_builds),
         "wall_over_flight": wall / max(m.flight_time_s, 1e-9),
         "wall_s": wall,
         "solves": m.solves,
@@ -88,7 +95,8 @@ def main() -> int:
         print(json.dumps(doc, indent=2))
     else:
         print(f"{'preset / solver':<26}{args.preset} / {args.solver}")
-        print(f"{'build (median)':<26}{doc['build_s']:.2f} s")
+        print(f"{'build (median)':<26}{doc['build_s']:.2f} s (same map again: "
+              f"{doc['build_shared_s'] * 1e3:.0f} ms)")
         print(f"{'cold solve (median)':<26}{doc['cold_ms']:.1f} ms")
         w = doc["warm_ms"]
         print(f"{'warm p50 / p99 / max':<26}{w['p50']:.1f} / {w['p99']:.1f} / {w['max']:.1f} ms")
