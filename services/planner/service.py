@@ -80,6 +80,7 @@ class Mission:
     deadline_misses: int = 0
     in_flight: Future[dict[str, Any]] | None = None
     in_flight_t0: float = 0.0
+    in_flight_wall: float = 0.0
     next_replan_t: float = 0.0
     first_plan_wall: float | None = None
     prepared: bool = False
@@ -475,6 +476,7 @@ class PlannerService:
             if m.terminal or m.in_flight is not None:
                 return
             m.in_flight_t0 = t_s
+            m.in_flight_wall = time.monotonic()
             m.next_replan_t = t_s + m.request.planner.replan_period_s
             first = m.sequence_seen < 0 and t_s == 0.0
             solve = self.pool.solve_first if first else self.pool.solve
@@ -527,6 +529,10 @@ class PlannerService:
             if m.sequence_seen >= 0 and now_t > t0 + period + 1e-9:
                 m.deadline_misses += 1
                 self.counters["deadline_misses"] += 1
+                log.warning(
+                    "mission %s: replan deadline missed: plan for t = %.2f s ready at t = %.2f s"
+                    " (dispatch to result %.0f ms wall, solve %.1f ms)", mid, t0, now_t,
+                    (time.monotonic() - m.in_flight_wall) * 1e3, stats.solve_ms)
             m.solve_ms.append(stats.solve_ms)
             if stats.fallback:
                 m.fallbacks += 1
