@@ -35,12 +35,12 @@ def test_first_solves_are_paced_so_a_flying_mission_is_not_stuck_behind_a_burst(
 
     flying = quick_mission("m-fly", "v-fly")
     start = (flying.start.x_m, flying.start.y_m, math.radians(flying.start.heading_deg), 0.0)
-    pool.solve_first("m-fly", flying.model_dump_json(), start, 0.0).result(timeout=60)
+    pool.solve("m-fly", flying.model_dump_json(), start, 0.0, first=True).result(timeout=60)
 
     futures = []
     for i in range(3):
         req = quick_mission(f"m-new{i}", f"v-new{i}", target=(420.0, -250.0))
-        f = pool.solve_first(req.mission_id, req.model_dump_json(), start, 0.0)
+        f = pool.solve(req.mission_id, req.model_dump_json(), start, 0.0, first=True)
         f.add_done_callback(record(req.mission_id))
         futures.append(f)
     replan = pool.solve("m-fly", flying.model_dump_json(), start, 0.25)
@@ -56,8 +56,8 @@ def test_a_failing_first_solve_does_not_stall_the_ones_behind_it(pool):
     bad = quick_mission("m-bad", "v-bad").model_dump_json()
     good = quick_mission("m-good", "v-good")
     s = (good.start.x_m, good.start.y_m, 0.0, 0.0)
-    f_bad = pool.solve_first("m-bad", bad[:-10], s, 0.0)  # truncated JSON: fails in the worker
-    f_good = pool.solve_first("m-good", good.model_dump_json(), s, 0.0)
+    f_bad = pool.solve("m-bad", bad[:-10], s, 0.0, first=True)  # truncated: fails in the worker
+    f_good = pool.solve("m-good", good.model_dump_json(), s, 0.0, first=True)
     with pytest.raises(ValueError):
         f_bad.result(timeout=60)
     assert len(f_good.result(timeout=60)["horizon"]) > 2

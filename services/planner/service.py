@@ -479,8 +479,7 @@ class PlannerService:
             m.in_flight_wall = time.monotonic()
             m.next_replan_t = t_s + m.request.planner.replan_period_s
             first = m.sequence_seen < 0 and t_s == 0.0
-            solve = self.pool.solve_first if first else self.pool.solve
-            fut = solve(mid, m.request_json, state, t_s)
+            fut = self.pool.solve(mid, m.request_json, state, t_s, first=first)
             m.in_flight = fut
             if m.status.state == "accepted":
                 m.status = m.status.model_copy(update={"state": "planning"})

@@ -89,20 +89,16 @@ class SolverPool:
         request_json: str,
         state: tuple[float, float, float, float],
         t_s: float,
+        *,
+        first: bool = False,
     ) -> Future[dict[str, Any]]:
-        w = self._workers[self._worker_of(mission_id)]
-        return w.submit(_solve, mission_id, request_json, state, t_s)
-
-    def solve_first(
-        self,
-        mission_id: str,
-        request_json: str,
-        state: tuple[float, float, float, float],
-        t_s: float,
-    ) -> Future[dict[str, Any]]:
-        """A mission's first solve (it builds the planner): queued behind the worker's other
-        first solves, never more than one of them in the worker at once."""
-        return self._paced(mission_id, _solve, (mission_id, request_json, state, t_s))
+        """One solve in the mission's worker. A mission's ``first`` solve (it builds the
+        planner) is queued behind the worker's other first solves, never more than one of them
+        in the worker at once."""
+        args = (mission_id, request_json, state, t_s)
+        if first:
+            return self._paced(mission_id, _solve, args)
+        return self._workers[self._worker_of(mission_id)].submit(_solve, *args)
 
     def _paced(self, mission_id: str, fn: Any, args: tuple[Any, ...]) -> Future[Any]:
         outer: Future[Any] = Future()
