@@ -147,6 +147,9 @@ def mission_metrics(
     limit = np.radians(request.vehicle.bank_limit_deg - BANK_LIMIT_TOLERANCE_DEG)
     at_limit = 0.5 * (np.abs(pr[:-1]) + np.abs(pr[1:])) >= limit
     time_at_limit = float(np.sum(dt[at_limit]))
+    b = request.map.bounds
+    outside = (xm < b.x_min_m) | (xm > b.x_max_m) | (ym < b.y_min_m) | (ym > b.y_max_m)
+    outside_area = float(np.sum(dt[outside]))
 
     r_uav = request.vehicle.safety_radius_m
     min_clear: float | None = None
@@ -173,6 +176,7 @@ def mission_metrics(
         min_nfz_clearance_m=min_clear,
         nfz_incursions=incursions,
         time_at_bank_limit_s=time_at_limit,
+        outside_area_s=outside_area,
         solves=len(solve_ms),
         solve_ms=percentiles(solve_ms),
         fallbacks=fallbacks,

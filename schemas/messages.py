@@ -123,6 +123,8 @@ class MissionMetrics(StrictModel):
     min_nfz_clearance_m: float | None
     nfz_incursions: int = Field(ge=0)
     time_at_bank_limit_s: NonNegative = 0.0
+    outside_area_s: NonNegative = 0.0
+    """Time outside the operating area (eq. 49), by the same midpoint rule as disconnection."""
     solves: int = Field(default=0, ge=0)
     solve_ms: dict[str, float] = Field(default_factory=dict)
     fallbacks: int = Field(default=0, ge=0)

@@ -109,3 +109,17 @@ def test_bad_arrays_are_rejected():
         mission_metrics([], [], [], [], req)
     with pytest.raises(ValueError, match="decrease"):
         mission_metrics([0.0, 1.0, 0.5], [0, 1, 2], [0, 0, 0], [0, 0, 0], req)
+
+
+@pytest.mark.parametrize("rate", [5.0, 20.0, 100.0])
+def test_time_outside_the_operating_area(rate):
+    """A straight pass along y = 550 with the area ending at y = 500: outside all the way; the
+    same pass at y = 0 is inside all the way; a diagonal that leaves at y = 500 is outside from
+    the crossing on (eq. 49)."""
+    t, x, y, phi = straight(rate)
+    assert mission_metrics(t, x, y, phi, request()).outside_area_s == 0.0
+    far = mission_metrics(t, x, y + 550.0, phi, request(target=(900.0, 0.0)))
+    assert far.outside_area_s == pytest.approx(far.flight_time_s, abs=1e-9)
+    ty = 600.0 * t / t[-1]  # climbs north from y = 0 to 600 over the flight
+    m = mission_metrics(t, x, ty, phi, request(target=(900.0, -400.0)))
+    assert m.outside_area_s == pytest.approx(t[-1] * (600.0 - 500.0) / 600.0, abs=0.02)

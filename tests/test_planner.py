@@ -236,8 +236,8 @@ def test_default_mission_via_cli_json():
     m = json.loads(out.stdout)
     assert set(m) == {"reached", "flight_time_s", "disconnection_time_s", "longest_outage_s",
                       "path_length_m", "min_nfz_clearance_m", "nfz_incursions", "solves",
-                      "solve_ms", "fallbacks"}
-    assert m["reached"] and m["nfz_incursions"] == 0
+                      "solve_ms", "fallbacks", "outside_area_s"}
+    assert m["reached"] and m["nfz_incursions"] == 0 and m["outside_area_s"] == 0.0
     straight = (math.hypot(900.0, 900.0) - 15.0) / V
     assert straight < m["flight_time_s"] < 1.25 * straight
     assert m["disconnection_time_s"] < m["flight_time_s"]

@@ -91,6 +91,8 @@ def summarise(cases: list[Case], paper3: Mapping[str, Sequence[float]],
         "skytether_cases": len(sky),
         "skytether_arrival_rate": _frac(sum(1 for c in sky if c.metrics["reached"]), len(sky)),
         "skytether_incursions": sum(c.metrics["nfz_incursions"] for c in sky),
+        "skytether_cases_outside_area": sum(
+            1 for c in sky if c.metrics.get("outside_area_s", 0.0) > 0.0),
         "skytether_undefined_commands": sum(c.undefined_commands for c in sky),
         "skytether_fallbacks": sum(c.metrics["fallbacks"] for c in sky),
         "trend_holds_fraction": _frac(trend_ok, trend_n),

@@ -29,8 +29,8 @@ PAPER_TABLE3 = {"disconnection_s": (13.9, 27.25, 32.6), "flight_s": (59.1, 57.6,
 PAPER_TABLE4 = {"disconnection_s": (23.9, 30.5, 31.25), "flight_s": (70.6, 69.0, 68.7)}
 PAPER_WIND = WindSpec(speed_m_s=10.0, towards_deg=60.0)
 JSON_KEYS = ("reached", "flight_time_s", "disconnection_time_s", "longest_outage_s",
-             "path_length_m", "min_nfz_clearance_m", "nfz_incursions", "solves", "solve_ms",
-             "fallbacks")
+             "path_length_m", "min_nfz_clearance_m", "nfz_incursions", "outside_area_s", "solves",
+             "solve_ms", "fallbacks")
 
 
 # -- argument parsing -------------------------------------------------------------------------
@@ -125,6 +125,7 @@ def _fmt_metrics(m: dict[str, Any]) -> str:
         ("path length", f"{m['path_length_m']:.1f} m"),
         ("min NFZ clearance", "-" if clear is None else f"{clear:.2f} m"),
         ("NFZ incursions", str(m["nfz_incursions"])),
+        ("outside the area", f"{m['outside_area_s']:.2f} s"),
         ("solves", str(m["solves"])),
         ("solve ms p50/p90/p99/max", "/".join(f"{sm.get(k, 0):.1f}"
                                               for k in ("p50", "p90", "p99", "max"))),
