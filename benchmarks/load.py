@@ -46,10 +46,10 @@ def missions(k: int, tag: str) -> list[MissionRequest]:
         }
         doc["target"] = {"x_m": 950.0 - 250.0 * f, "y_m": 250.0 - 30.0 * ((i * 3) % 5)}
         try:
-            req = MissionRequest.model_validate(doc)
-            if check_start_escape(req) is not None:  # heading into a zone it cannot avoid
-                raise ValueError("start")
-        except ValueError:  # a start or target in a zone: keep the default ones
+            req: MissionRequest | None = MissionRequest.model_validate(doc)
+        except ValueError:  # a start or target in a zone
+            req = None
+        if req is None or check_start_escape(req) is not None:  # or heading into one: defaults
             doc["start"], doc["target"] = base.start.model_dump(), base.target.model_dump()
             req = MissionRequest.model_validate(doc)
         out.append(req)

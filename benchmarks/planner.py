@@ -49,8 +49,8 @@ def main() -> int:
     planner = None
     try:
         for _ in range(max(1, args.builds)):
-            skytether_nlp._SHARED.clear()  # a map never seen: NLP and lattice built
-            guidance._LATTICES.clear()
+            skytether_nlp.NLPS.clear()  # a map never seen: NLP and lattice built
+            guidance.LATTICES.clear()
             t0 = time.perf_counter()
             planner = MissionPlanner(req)
             builds.append(time.perf_counter() - t0)

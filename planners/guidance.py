@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +25,7 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from planners.cache import LruCache
 from schemas.mission import MissionRequest, ObjectiveWeights
 
 Array = NDArray[np.float64]
@@ -116,8 +116,7 @@ def _rasters(request: MissionRequest, inflate_m: float
     return blocked.astype(float), cov.astype(float), b.x_min_m, b.y_min_m, nx, ny
 
 
-_LATTICES: OrderedDict[str, Lattice] = OrderedDict()
-SHARED_LATTICES = 8
+LATTICES: LruCache[Lattice] = LruCache(8)
 """Scored lattices kept per process: missions on one map and wind share one (the target enters
 only through Dijkstra), so a new mission costs a graph search, not a re-scoring (~0.1 s, 4.6 MB
 on the default map)."""
@@ -133,21 +132,13 @@ def build_lattice(request: MissionRequest, *, spacing_m: float = 10.0, margin_m:
         [(st.x_m, st.y_m, st.coverage_radius_m) for st in m.base_stations],
         request.vehicle.safety_radius_m, request.vehicle.airspeed_m_s, spacing_m, margin_m,
         list(w)], sort_keys=True)
-    lat = _LATTICES.get(key)
-    if lat is None:
-        lat = _score_lattice(request, spacing_m=spacing_m, margin_m=margin_m, wind=w)
-        for arr in (lat.src, lat.dst, lat.time_s, lat.outage_s, lat.node_free,
-                    lat.node_covered):
-            arr.setflags(write=False)
-        _LATTICES[key] = lat
-        while len(_LATTICES) > SHARED_LATTICES:
-            _LATTICES.popitem(last=False)
-    _LATTICES.move_to_end(key)
-    return lat
+    return LATTICES.get(key, lambda: _score_lattice(request, spacing_m=spacing_m,
+                                                    margin_m=margin_m, wind=w))
 
 
 def _score_lattice(request: MissionRequest, *, spacing_m: float, margin_m: float,
                    wind: tuple[float, float]) -> Lattice:
+    """The scored lattice, its arrays read-only (it is shared by the missions on the map)."""
     b = request.map.bounds
     nx = math.floor((b.x_max_m - b.x_min_m) / spacing_m) + 1
     ny = math.floor((b.y_max_m - b.y_min_m) / spacing_m) + 1
@@ -186,12 +177,15 @@ def _score_lattice(request: MissionRequest, *, spacing_m: float, margin_m: float
         dsts.append(d[free])
         times.append(np.full(int(free.sum()), t))
         outs.append(t * outfrac[free])
-    return Lattice(
+    lat = Lattice(
         x0=b.x_min_m, y0=b.y_min_m, h=spacing_m, nx=nx, ny=ny,
         src=np.concatenate(srcs), dst=np.concatenate(dsts),
         time_s=np.concatenate(times), outage_s=np.concatenate(outs),
         node_free=node_free, node_covered=node_cov,
     )
+    for arr in (lat.src, lat.dst, lat.time_s, lat.outage_s, lat.node_free, lat.node_covered):
+        arr.setflags(write=False)
+    return lat
 
 
 def _path(pred: NDArray[np.int32], start: int, goal: int, forward: bool) -> list[int]:

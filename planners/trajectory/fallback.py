@@ -1,8 +1,8 @@
 """Defined commands when the solver's answer cannot be used (issue 4 §3).
 
-Order of preference: the shifted previous solution (its remaining commands, already checked
-against the zones when it was accepted); beyond its end, or without one, the best of three
-constant commands (bank-limit left, bank-limit right, wings level), each simulated for
+Order of preference: the shifted previous solution (its remaining commands, re-checked from
+the measured state, see ``MissionPlanner._fallback``); beyond its end, or without one, the best
+of three constant commands (bank-limit left, bank-limit right, wings level), each simulated for
 ``LOOKAHEAD_S``: the one whose closest approach to any inflated zone, or to the area's edge, is
 largest (ties: the turn away from the nearest zone).
 """
@@ -13,9 +13,10 @@ import math
 
 import numpy as np
 
+from planners.escape import constant_command_track, lateral_params, zone_clearance
 from planners.trajectory.base import Array
 from schemas.mission import MissionRequest
-from simulator.lateral import LateralParams, LateralState, rk4_step
+from simulator.lateral import LateralState, rk4_step
 
 
 def away_turn_sign(state: LateralState, request: MissionRequest) -> float:
@@ -33,32 +34,18 @@ LOOKAHEAD_S = 15.0
 
 
 def _clearance(xs: Array, ys: Array, request: MissionRequest) -> float:
-    r_uav = request.vehicle.safety_radius_m
     b = request.map.bounds
     edge = np.minimum.reduce([xs - b.x_min_m, b.x_max_m - xs, ys - b.y_min_m, b.y_max_m - ys])
-    best = float(edge.min())
-    for z in request.map.no_fly_zones:
-        d = np.hypot(xs - z.x_m, ys - z.y_m) - z.radius_m - r_uav
-        best = min(best, float(d.min()))
-    return best
+    return min(float(edge.min()), zone_clearance(xs, ys, request))
 
 
 def best_constant_command(state: LateralState, request: MissionRequest) -> float:
     """The constant roll command that keeps the most clearance over the lookahead."""
-    veh = request.vehicle
-    lim = math.radians(veh.bank_limit_deg)
-    params = LateralParams(veh.airspeed_m_s, veh.roll_time_constant_s, lim)
-    wx, wy = request.wind.components_m_s
-    away = away_turn_sign(state, request) * lim
+    away = away_turn_sign(state, request) * math.radians(request.vehicle.bank_limit_deg)
     best_cmd, best_clear = away, -math.inf
     for cmd in (away, -away, 0.0):
-        s = state
-        xs, ys = [s.x_m], [s.y_m]
-        for _ in range(int(LOOKAHEAD_S / 0.125)):
-            s = rk4_step(s, cmd, 0.125, params, wx, wy)
-            xs.append(s.x_m)
-            ys.append(s.y_m)
-        clear = _clearance(np.array(xs), np.array(ys), request)
+        xs, ys = constant_command_track(state, cmd, LOOKAHEAD_S, 0.125, request)
+        clear = _clearance(xs, ys, request)
         if clear > best_clear + 1e-6:
             best_cmd, best_clear = cmd, clear
     return best_cmd
@@ -67,9 +54,7 @@ def best_constant_command(state: LateralState, request: MissionRequest) -> float
 def safe_turn(state: LateralState, request: MissionRequest, n: int, dt: float
               ) -> tuple[Array, Array]:
     """States and commands of the best constant command (see the module), n intervals."""
-    veh = request.vehicle
-    params = LateralParams(veh.airspeed_m_s, veh.roll_time_constant_s,
-                           math.radians(veh.bank_limit_deg))
+    params = lateral_params(request)
     cmd = best_constant_command(state, request)
     wx, wy = request.wind.components_m_s
     states = [state]
@@ -87,9 +72,7 @@ def rollout(state: LateralState, roll_cmd: Array, dt: float, request: MissionReq
             fine: list[tuple[float, float]] | None = None) -> Array:
     """Node states [x, y, ψ, φ] of the commands flown by the simulator's RK4 (eq. 24, 28);
     ``fine`` collects the positions at every sub-step (≤ 0.05 s)."""
-    veh = request.vehicle
-    params = LateralParams(veh.airspeed_m_s, veh.roll_time_constant_s,
-                           math.radians(veh.bank_limit_deg))
+    params = lateral_params(request)
     wx, wy = request.wind.components_m_s
     sub = max(1, math.ceil(dt / 0.05 - 1e-9))
     s = state

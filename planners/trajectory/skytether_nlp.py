@@ -25,13 +25,13 @@ from __future__ import annotations
 
 import json
 import math
-from collections import OrderedDict
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 from scipy.ndimage import gaussian_filter, minimum_filter
 
+from planners.cache import LruCache
 from planners.guidance import Guidance
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
 from planners.trajectory.model import bspline3, rk4
@@ -206,8 +206,8 @@ class SkytetherNlp:
             near = 0.5 * (1 - ca.tanh((dist - APPROACH_TURNS * R) / (APPROACH_BLEND_TURNS * R)))
             # only with a clear line of sight to the target: behind a zone the way round is
             # the guidance's (V and the heading term), not a straight approach
+            ex_, ey_ = tgt[0] - qM[0], tgt[1] - qM[1]
             for j in range(ZONE_SLOTS):
-                ex_, ey_ = tgt[0] - qM[0], tgt[1] - qM[1]
                 u = ((zones[0, j] - qM[0]) * ex_ + (zones[1, j] - qM[1]) * ey_) / (dist**2)
                 u = ca.fmin(ca.fmax(u, 0.0), 1.0)
                 gap = ca.sqrt((zones[0, j] - qM[0] - u * ex_) ** 2
@@ -388,8 +388,7 @@ def intercept_time(q: ca.SX, tgt: ca.SX, wind: ca.SX, v: float, R: float, r: flo
     return T
 
 
-_SHARED: OrderedDict[str, SkytetherNlp] = OrderedDict()
-SHARED_NLPS = 4
+NLPS: LruCache[SkytetherNlp] = LruCache(4)
 """Built NLPs kept per process (least recently used first out): missions on one map share one."""
 
 
@@ -412,15 +411,7 @@ def nlp_key(request: MissionRequest, max_iter: int) -> str:
 
 def shared_nlp(request: MissionRequest, *, max_iter: int = 60) -> SkytetherNlp:
     """The NLP for this request's map and settings, built on first use (0.4 s, ~20 MB)."""
-    key = nlp_key(request, max_iter)
-    nlp = _SHARED.get(key)
-    if nlp is None:
-        nlp = SkytetherNlp(request, max_iter=max_iter)
-        _SHARED[key] = nlp
-        while len(_SHARED) > SHARED_NLPS:
-            _SHARED.popitem(last=False)
-    _SHARED.move_to_end(key)
-    return nlp
+    return NLPS.get(nlp_key(request, max_iter), lambda: SkytetherNlp(request, max_iter=max_iter))
 
 
 class SkytetherHorizon:

@@ -203,6 +203,7 @@ class PlannerService:
             key = bad.reply.mission_id or peek_mission_id(raw) or _digest(raw)
             return None, bad.reply, key
         mid = req.mission_id
+        unflyable = check_start_escape(req)  # ~1 ms of pure computation: outside the lock
         with self.lock:
             if mid in ("submit", "requests"):
                 return (
@@ -227,7 +228,6 @@ class PlannerService:
                     mid,
                 )
             mine = owner(mid, self.live) == self.instance
-            unflyable = check_start_escape(req)
             if unflyable is not None:
                 return (
                     None,
