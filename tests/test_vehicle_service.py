@@ -78,12 +78,13 @@ def test_a_plan_published_before_the_vehicle_spawned_is_flown(
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
             flying = [t for t in tel.snapshot() if t.mode == "tracking"]  # type: ignore[attr-defined]
-            if len(flying) > 20:
+            if flying and flying[-1].t_s >= 1.0:
                 break
             time.sleep(0.05)
-        assert len(flying) > 20, "the vehicle never took off on the early plan"
-        last = flying[-1]
-        assert last.plan_sequence == 0 and last.t_s > 0.5
+        assert flying, "the vehicle never took off on the early plan"
+        # it flew the early plan from its first tick through the plan's 1 s of freshness
+        assert flying[0].t_s <= 0.1 and flying[-1].t_s >= 1.0
+        assert {t.plan_sequence for t in flying} == {0}
         # after the plan's freshness runs out (1 s of mission time) it loiters safely
         deadline = time.monotonic() + 10
         while tel.snapshot()[-1].mode != "loiter" and time.monotonic() < deadline:  # type: ignore[attr-defined]

@@ -141,17 +141,20 @@ class VehicleService:
         if record.status.state in TERMINAL_STATES:
             return
         aircraft = make_aircraft(record.request, self.model, self.controller)
+        # the publisher exists before the aircraft ticks, so no sample (seq 0 on) is dropped
+        publisher = self.session.declare_publisher(
+            keys.telemetry(record.request.vehicle_id), encoding=JSON
+        )
         with self.lock:
             if mission_id in self.vehicles:
+                publisher.undeclare()
                 return
+            self._publishers[mission_id] = publisher
             self.vehicles[mission_id] = SimVehicle(request=record.request, aircraft=aircraft)
             v = self.vehicles[mission_id]
             for plan in (record.last_plan, self.pending_plans.pop(mission_id, None)):
                 if plan is not None and plan_is_newer(plan, v.plan):
                     v.plan = plan
-        self._publishers[mission_id] = self.session.declare_publisher(
-            keys.telemetry(record.request.vehicle_id), encoding=JSON
-        )
         log.info("mission %s: vehicle %s at the start", mission_id, record.request.vehicle_id)
 
     def _on_plan(self, sample: zenoh.Sample) -> None:
