@@ -83,8 +83,9 @@ class Telemetry(BusMessage):
     wind_y_m_s: float = 0.0
     connected: bool
     serving_station: str | None = None
-    mode: Literal["waiting", "tracking", "loiter", "done"] = "tracking"
-    """waiting: on the ground for the first plan; loiter: no fresh plan for 1 s; done: arrived."""
+    mode: Literal["waiting", "tracking", "loiter", "avoid", "done"] = "tracking"
+    """waiting: on the ground for the first plan; loiter: no fresh plan for 1 s; avoid: the
+    vehicle's geofence overrode the command (it left no way out of a no-fly zone); done: arrived."""
     plan_sequence: int | None = None
     airspeed_ref_m_s: float | None = None
     pitch_ref_deg: float | None = None

@@ -94,3 +94,59 @@ def test_a_plan_published_before_the_vehicle_spawned_is_flown(
         q.undeclare()
     finally:
         session.close()
+
+
+def test_the_fleet_geofence_turns_away_from_a_plan_into_a_zone(
+    tmp_path: Path, router_endpoint: str, services: list[ServiceProcess]
+) -> None:
+    """A (wrong) plan flying straight at a no-fly zone is overridden by the vehicle's geofence
+    at the last moment (mode ``avoid``): the flown path stays out of the inflated zone."""
+    start_vehicle(services, tmp_path, router_endpoint, speed=2, model="kinematic")
+    session = open_client(router_endpoint)
+    base = quick_mission("fence", "uav-fence")
+    doc = base.model_dump()  # type: ignore[attr-defined]
+    s = doc["start"]
+    ahead = math.radians(s["heading_deg"])
+    zone = {"id": "ahead", "x_m": s["x_m"] + 230 * math.cos(ahead),
+            "y_m": s["y_m"] + 230 * math.sin(ahead), "radius_m": 30.0}
+    doc["map"]["no_fly_zones"] = [zone]
+    from schemas import MissionRequest
+
+    req = MissionRequest.model_validate(doc)
+    inflated = zone["radius_m"] + req.vehicle.safety_radius_m
+    tel = Collector()
+
+    def on_record(query: zenoh.Query) -> None:
+        status = MissionStatus(mission_id="fence", state="accepted", planner_id="test")
+        query.reply(keys.mission("fence"), encode(MissionRecord(request=req, status=status)))
+
+    try:
+        q = session.declare_queryable(keys.mission("fence"), on_record)
+        sub = session.declare_subscriber(
+            keys.telemetry("uav-fence"),
+            lambda smp: tel.add(decode(payload_bytes(smp.payload), Telemetry)),
+        )
+        time.sleep(0.3)
+        session.put(
+            keys.status("fence"), encode(MissionStatus(mission_id="fence", state="accepted"))
+        )
+        seq, t0 = 0, 0.0
+        deadline = time.monotonic() + 9.0  # 18 s of mission time: 420 m straight on
+        while time.monotonic() < deadline:
+            session.put(keys.plan("fence"), encode(straight_plan(req, seq, t0)), encoding=JSON)
+            seq += 1
+            time.sleep(0.2)
+            got = tel.snapshot()
+            if got:
+                t0 = got[-1].t_s  # type: ignore[attr-defined]
+        flown = [t for t in tel.snapshot() if t.mode != "waiting"]  # type: ignore[attr-defined]
+        assert flown and flown[-1].t_s > 12.0  # type: ignore[attr-defined]
+        modes = {t.mode for t in flown}  # type: ignore[attr-defined]
+        assert "avoid" in modes and "tracking" in modes
+        least = min(math.hypot(t.x_m - zone["x_m"], t.y_m - zone["y_m"])  # type: ignore[attr-defined]
+                    for t in flown) - inflated
+        assert least >= 0.0, least
+        sub.undeclare()
+        q.undeclare()
+    finally:
+        session.close()

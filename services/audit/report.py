@@ -131,6 +131,7 @@ def audit_mission(contents: LogContents, m: MissionLog) -> MissionAudit:
     out_before = int(np.count_nonzero(~inside & (t <= t_end)))
     out_after = int(np.count_nonzero(~inside & (t > t_end)))
     loiter = tel["mode"][flying] == "loiter"
+    avoid = tel["mode"][flying] == "avoid"  # the vehicle's geofence overrode the command
     gaps = _plan_gaps([p.valid_from_s for p in plans], float(t[0]), t_end)
     seq = _seq_gaps(tel["seq"])
 
@@ -185,6 +186,7 @@ def audit_mission(contents: LogContents, m: MissionLog) -> MissionAudit:
                                          - tel["airspeed_ref_m_s"][flying]),
             "pitch_error_deg": _stats(tel["pitch_deg"][flying] - tel["pitch_ref_deg"][flying]),
             "loiter_s": float(np.sum(np.diff(t)[loiter[:-1]])) if t.size > 1 else 0.0,
+            "geofence_avoid_s": float(np.sum(np.diff(t)[avoid[:-1]])) if t.size > 1 else 0.0,
         },
         "plans": {"count": len(plans), "fallbacks": fallbacks, "solve_ms": percentiles(solve_ms),
                   "gaps_over_limit": gaps, "gap_limit_s": PLAN_GAP_LIMIT_S},

@@ -17,6 +17,7 @@ from typing import Any
 
 import zenoh
 
+from planners.geofence import Geofence
 from planners.tracking import (
     choose_loiter_direction,
     coverage,
@@ -54,6 +55,8 @@ class SimVehicle:
     loiter_dir: int = 0
     finished: bool = False
     arrived: bool = False
+    geofence: Geofence | None = None
+    loitering: bool = False
 
 
 class VehicleService:
@@ -73,7 +76,9 @@ class VehicleService:
         self.controller = controller
         self.lock = threading.RLock()
         self.vehicles: dict[str, SimVehicle] = {}
-        self.counters = {"bad_messages": 0, "ticks": 0, "late_ticks": 0, "loiter_ticks": 0}
+        self.counters = {
+            "bad_messages": 0, "ticks": 0, "late_ticks": 0, "loiter_ticks": 0, "avoid_ticks": 0,
+        }
         self._decls: list[Any] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="vehicle-sim", daemon=True)
@@ -150,7 +155,9 @@ class VehicleService:
                 publisher.undeclare()
                 return
             self._publishers[mission_id] = publisher
-            self.vehicles[mission_id] = SimVehicle(request=record.request, aircraft=aircraft)
+            self.vehicles[mission_id] = SimVehicle(
+                request=record.request, aircraft=aircraft, geofence=Geofence(record.request)
+            )
             v = self.vehicles[mission_id]
             for plan in (record.last_plan, self.pending_plans.pop(mission_id, None)):
                 if plan is not None and plan_is_newer(plan, v.plan):
@@ -230,16 +237,28 @@ class VehicleService:
         if plan is not None and v.t_s - plan.valid_from_s <= PLAN_STALE_S:
             cmd = roll_command(plan.horizon, v.t_s, state, req.vehicle)
         if cmd is None:
-            if v.mode != "loiter":
+            if not v.loitering:
                 v.loiter_dir = choose_loiter_direction(state, req.map, req.vehicle)
                 log.warning(
                     "mission %s: no fresh plan at t=%.2f s, loitering", req.mission_id, v.t_s
                 )
-            v.mode = "loiter"
+            v.loitering = True
             self.counters["loiter_ticks"] += 1
             cmd = loiter_command(v.loiter_dir, req.vehicle)
         else:
-            v.mode = "tracking"
+            v.loitering = False
+        mode = "loiter" if v.loitering else "tracking"
+        if v.geofence is not None:
+            # the last line of defence (planners/geofence.py): keep a way out of every zone
+            cmd, overridden = v.geofence.command(state, cmd, TICK_S)
+            if overridden:
+                if v.mode != "avoid":
+                    log.warning("mission %s: geofence: the %s command leaves no way out of a "
+                                "no-fly zone at t=%.2f s, turning away", req.mission_id,
+                                mode, v.t_s)
+                mode = "avoid"
+                self.counters["avoid_ticks"] += 1
+        v.mode = mode
         v.aircraft.step(cmd, TICK_S)
 
     def _publish(self, mid: str, v: SimVehicle, final: bool = False) -> None:

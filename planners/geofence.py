@@ -1,0 +1,113 @@
+"""The flying vehicle's last line of defence: always keep a way out of every no-fly zone (eq. 50).
+
+Plans keep r_uav clear of every zone, but a vehicle flies them late (a plan solved from telemetry
+that is 0.1–0.5 s old when planners are overloaded), after a fallback, or in a loiter that was
+chosen without a plan. So each tick the vehicle asks one question of the command it was given:
+after one more tick of it, would some constant roll command still keep the aircraft out of every
+zone inflated by r_uav until it has turned 120° away (``guard_lookahead_s``)? If yes, the
+command stands (a safe plan is flown untouched); if no, the aircraft flies now the constant
+command whose track keeps the largest clearance. A viability guard: it acts at the last moment.
+
+Pure: numpy and the simulator's kinematics (eq. 24, 28–29), no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planners.escape import lateral_params
+from schemas.mission import MissionRequest
+from simulator.lateral import G, LateralParams, LateralState, rk4_step
+
+GUARD_STEP_S = 0.2
+"""RK4 step of the look-ahead tracks (the roll lag τ = 0.76 s is resolved)."""
+
+GUARD_MARGIN_M = 0.5
+"""Clearance a look-ahead track must keep: covers the chord between its samples 0.2 s apart
+(4.6 m chords cut ≤ 0.15 m into a 20 m disc) and the integration error."""
+
+
+GUARD_TURN_RAD = 2 * math.pi / 3
+"""How far round a look-ahead turn must stay clear. 4 s (the start check's 55°) is too short for
+a zone of 50 m and more: the turn away is clear for 4 s and enters after; 120° was clear in every
+case of the property test (zones of 15–150 m, wind ≤ 10 m/s)."""
+
+
+def guard_lookahead_s(params: LateralParams) -> float:
+    """Roll-in τ plus the time of a 120° turn at the bank limit in still air (eq. 24, 28):
+    9.3 s for the paper's aircraft."""
+    rate = G * math.tan(params.bank_limit_rad) / params.airspeed_m_s
+    return params.roll_time_constant_s + GUARD_TURN_RAD / rate
+
+
+class Geofence:
+    """The viability guard of one mission (its map, vehicle and steady wind)."""
+
+    def __init__(self, request: MissionRequest, lookahead_s: float | None = None) -> None:
+        zones = request.map.no_fly_zones
+        r_uav = request.vehicle.safety_radius_m
+        self._zx = np.array([z.x_m for z in zones], dtype=float)
+        self._zy = np.array([z.y_m for z in zones], dtype=float)
+        self._zr = np.array([z.radius_m + r_uav for z in zones], dtype=float)
+        self._params = lateral_params(request)
+        self._wx, self._wy = request.wind.components_m_s
+        if lookahead_s is None:
+            lookahead_s = guard_lookahead_s(self._params)
+        self.lookahead_s = lookahead_s
+        self._steps = max(1, round(lookahead_s / GUARD_STEP_S))
+        lim = self._params.bank_limit_rad
+        self._escapes = (lim, -lim, 0.0, lim / 2, -lim / 2)
+        self._last_clear: float | None = None  # tried early: it is usually clear again
+        # farthest the aircraft gets in the look-ahead, plus the step to come
+        ground = self._params.airspeed_m_s + math.hypot(self._wx, self._wy)
+        self._reach_m = ground * (lookahead_s + 1.0) + 1.0
+
+    def _near(self, s: LateralState) -> np.ndarray:
+        gap = np.hypot(self._zx - s.x_m, self._zy - s.y_m) - self._zr
+        return np.flatnonzero(gap < self._reach_m)
+
+    def clearance(self, s: LateralState, cmd: float, zones: np.ndarray) -> float:
+        """Least clearance (m, negative = inside r_area + r_uav) to ``zones`` over the look-ahead
+        under the constant roll command ``cmd``, the state ``s`` itself included."""
+        zx, zy, zr = self._zx[zones], self._zy[zones], self._zr[zones]
+        xs, ys = [s.x_m], [s.y_m]
+        for _ in range(self._steps):
+            s = rk4_step(s, cmd, GUARD_STEP_S, self._params, self._wx, self._wy)
+            xs.append(s.x_m)
+            ys.append(s.y_m)
+        d = np.hypot(np.array(xs)[:, None] - zx[None, :], np.array(ys)[:, None] - zy[None, :])
+        return float((d - zr[None, :]).min())
+
+    def viable(self, s: LateralState, zones: np.ndarray, first: float | None = None) -> bool:
+        """Whether some constant command (``first``, then the last one found clear, tried
+        first) keeps ``s`` clear."""
+        lead = [c for c in (first, self._last_clear) if c is not None]
+        for c in (*lead, *(e for e in self._escapes if e not in lead)):
+            if self.clearance(s, c, zones) >= GUARD_MARGIN_M:
+                self._last_clear = c
+                return True
+        return False
+
+    def has_way_out(self, s: LateralState) -> bool:
+        """Whether some constant command keeps ``s`` clear of every zone (or none is near)."""
+        zones = self._near(s)
+        return zones.size == 0 or self.viable(s, zones)
+
+    def best_escape(self, s: LateralState, zones: np.ndarray) -> tuple[float, float]:
+        """(φ_cmd, clearance) of the constant command with the largest clearance from ``s``."""
+        scored = [(self.clearance(s, c, zones), c) for c in self._escapes]
+        clearance, cmd = max(scored)
+        return cmd, clearance
+
+    def command(self, s: LateralState, cmd: float, tick_s: float) -> tuple[float, bool]:
+        """The roll command to fly for the next tick and whether the guard overrode ``cmd``."""
+        zones = self._near(s)
+        if zones.size == 0:
+            return cmd, False
+        nxt = rk4_step(s, cmd, tick_s, self._params, self._wx, self._wy)
+        if self.viable(nxt, zones, first=cmd):
+            return cmd, False
+        escape, _ = self.best_escape(s, zones)
+        return escape, True
