@@ -56,9 +56,11 @@ def missions(k: int, tag: str) -> list[MissionRequest]:
     return out
 
 
-def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
+def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
+        ) -> dict[str, object]:
     state = tmp / f"n{n}-k{k}"
-    stack = start_stack(state, planners=n, speed=speed, model="gtm")
+    stack = start_stack(state, planners=n, speed=speed, model="gtm", recorder=record is not None,
+                        out_dir=None if record is None else record / f"n{n}-k{k}")
     pids = {p.instance: p.pid for p in stack["processes"]}
     session = open_client(stack["endpoint"])
     lock = threading.Lock()
@@ -66,11 +68,14 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
     latency: list[float] = []
     last_misses: dict[str, int] = {}
     miss_times: list[float] = []  # mission time of each plan that reported a new miss
+    avoid: dict[str, int] = {}  # telemetry samples in which the vehicle's geofence acted
 
     def on_tel(s: object) -> None:
         t = decode(payload_bytes(s.payload), Telemetry)  # type: ignore[attr-defined]
         with lock:
             tel_wall[(t.mission_id, round(t.t_s, 6))] = time.perf_counter()
+            if t.mode == "avoid":
+                avoid[t.mission_id] = avoid.get(t.mission_id, 0) + 1
 
     def on_plan(s: object) -> None:
         now = time.perf_counter()
@@ -142,6 +147,7 @@ def run(n: int, k: int, speed: float, tmp: Path) -> dict[str, object]:
         "solves": solves,
         "incursions": incursions,
         "missions_with_incursions": unsafe,
+        "geofence_avoid_samples": dict(sorted(avoid.items())),
         "plan_latency_ms": {
             "p50": round(percentile(latency, 50), 1),
             "p99": round(percentile(latency, 99), 1),
@@ -158,12 +164,14 @@ def main() -> int:
     ap.add_argument("--planners", default="1,2")
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--record", type=Path, default=None,
+                    help="also run the recorder, MCAP logs into DIR/nN-kK/ (for skytether audit)")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for n in [int(x) for x in args.planners.split(",")]:
             for k in [int(x) for x in args.missions.split(",")]:
-                row = run(n, k, args.speed, Path(d))
+                row = run(n, k, args.speed, Path(d), args.record)
                 rows.append(row)
                 if not args.json:
                     print(
@@ -174,8 +182,13 @@ def main() -> int:
                         f"{row['plan_latency_ms']['p99']} ms, {row['wall_s']} s wall",
                         flush=True,
                     )
-                    if row["miss_mission_times_s"]:
-                        print(f"      misses at mission times {row['miss_mission_times_s']}")
+                    if row["missions_with_incursions"] or row["geofence_avoid_samples"]:
+                        print(f"      incursions in {row['missions_with_incursions']}, geofence "
+                              f"acted (samples) {row['geofence_avoid_samples']}")
+                    times = row["miss_mission_times_s"]
+                    if times:
+                        more = f" … ({len(times)} in all)" if len(times) > 12 else ""
+                        print(f"      misses at mission times {times[:12]}{more}")
                     for name, u in row["services"].items():  # type: ignore[attr-defined]
                         print(
                             f"      {name:12s} cpu {u['cpu_s']:7.1f} s  peak RSS "

@@ -21,12 +21,12 @@ from planners.escape import lateral_params
 from schemas.mission import MissionRequest
 from simulator.lateral import G, LateralParams, LateralState, rk4_step
 
-GUARD_STEP_S = 0.2
-"""RK4 step of the look-ahead tracks (the roll lag τ = 0.76 s is resolved)."""
+GUARD_STEP_S = 0.1
+"""Sample spacing of the look-ahead tracks."""
 
 GUARD_MARGIN_M = 0.5
-"""Clearance a look-ahead track must keep: covers the chord between its samples 0.2 s apart
-(4.6 m chords cut ≤ 0.15 m into a 20 m disc) and the integration error."""
+"""Clearance a look-ahead track must keep: covers the chord between its samples 0.1 s apart
+(3.3 m chords cut ≤ 0.07 m into a 20 m disc) and the quadrature error (~0.01 m)."""
 
 
 GUARD_TURN_RAD = 2 * math.pi / 3
@@ -56,10 +56,9 @@ class Geofence:
         if lookahead_s is None:
             lookahead_s = guard_lookahead_s(self._params)
         self.lookahead_s = lookahead_s
-        self._steps = max(1, round(lookahead_s / GUARD_STEP_S))
+        self._t = GUARD_STEP_S * np.arange(max(1, round(lookahead_s / GUARD_STEP_S)) + 1)
         lim = self._params.bank_limit_rad
-        self._escapes = (lim, -lim, 0.0, lim / 2, -lim / 2)
-        self._last_clear: float | None = None  # tried early: it is usually clear again
+        self._escapes = np.array([lim, -lim, 0.0, lim / 2, -lim / 2])
         # farthest the aircraft gets in the look-ahead, plus the step to come
         ground = self._params.airspeed_m_s + math.hypot(self._wx, self._wy)
         self._reach_m = ground * (lookahead_s + 1.0) + 1.0
@@ -68,27 +67,41 @@ class Geofence:
         gap = np.hypot(self._zx - s.x_m, self._zy - s.y_m) - self._zr
         return np.flatnonzero(gap < self._reach_m)
 
-    def clearance(self, s: LateralState, cmd: float, zones: np.ndarray) -> float:
-        """Least clearance (m, negative = inside r_area + r_uav) to ``zones`` over the look-ahead
-        under the constant roll command ``cmd``, the state ``s`` itself included."""
+    def tracks(self, s: LateralState, cmds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (rows: commands; columns: 0, Δ, …, the look-ahead) under each constant roll
+        command, all at once: φ(t) = u + (φ₀ − u)e^(−t/τ) exactly (eq. 24), then ψ̇ = g tan φ / v
+        and the ground velocity with wind (eq. 28) by the cumulative trapezoid rule."""
+        p = self._params
+        lim = p.bank_limit_rad
+        u = np.clip(cmds, -lim, lim)[:, None]
+        t = self._t[None, :]
+        phi = u + (s.phi_rad - u) * np.exp(-t / p.roll_time_constant_s)
+        rate = G * np.tan(phi) / p.airspeed_m_s
+        h = GUARD_STEP_S / 2
+        psi = s.psi_rad + np.concatenate(
+            [np.zeros((len(cmds), 1)), np.cumsum(h * (rate[:, 1:] + rate[:, :-1]), axis=1)],
+            axis=1)
+        vx = p.airspeed_m_s * np.cos(psi) + self._wx
+        vy = p.airspeed_m_s * np.sin(psi) + self._wy
+        zero = np.zeros((len(cmds), 1))
+        xs = s.x_m + np.concatenate([zero, np.cumsum(h * (vx[:, 1:] + vx[:, :-1]), axis=1)],
+                                    axis=1)
+        ys = s.y_m + np.concatenate([zero, np.cumsum(h * (vy[:, 1:] + vy[:, :-1]), axis=1)],
+                                    axis=1)
+        return xs, ys
+
+    def clearances(self, s: LateralState, cmds: np.ndarray, zones: np.ndarray) -> np.ndarray:
+        """Least clearance (m, negative = inside r_area + r_uav) to ``zones`` over the
+        look-ahead under each constant roll command, the state ``s`` itself included."""
+        xs, ys = self.tracks(s, cmds)
         zx, zy, zr = self._zx[zones], self._zy[zones], self._zr[zones]
-        xs, ys = [s.x_m], [s.y_m]
-        for _ in range(self._steps):
-            s = rk4_step(s, cmd, GUARD_STEP_S, self._params, self._wx, self._wy)
-            xs.append(s.x_m)
-            ys.append(s.y_m)
-        d = np.hypot(np.array(xs)[:, None] - zx[None, :], np.array(ys)[:, None] - zy[None, :])
-        return float((d - zr[None, :]).min())
+        d = np.hypot(xs[:, :, None] - zx, ys[:, :, None] - zy) - zr
+        return np.asarray(d.min(axis=(1, 2)))
 
     def viable(self, s: LateralState, zones: np.ndarray, first: float | None = None) -> bool:
-        """Whether some constant command (``first``, then the last one found clear, tried
-        first) keeps ``s`` clear."""
-        lead = [c for c in (first, self._last_clear) if c is not None]
-        for c in (*lead, *(e for e in self._escapes if e not in lead)):
-            if self.clearance(s, c, zones) >= GUARD_MARGIN_M:
-                self._last_clear = c
-                return True
-        return False
+        """Whether some constant command (the escapes, and ``first``) keeps ``s`` clear."""
+        cmds = self._escapes if first is None else np.append(self._escapes, first)
+        return bool((self.clearances(s, cmds, zones) >= GUARD_MARGIN_M).any())
 
     def has_way_out(self, s: LateralState) -> bool:
         """Whether some constant command keeps ``s`` clear of every zone (or none is near)."""
@@ -97,9 +110,9 @@ class Geofence:
 
     def best_escape(self, s: LateralState, zones: np.ndarray) -> tuple[float, float]:
         """(φ_cmd, clearance) of the constant command with the largest clearance from ``s``."""
-        scored = [(self.clearance(s, c, zones), c) for c in self._escapes]
-        clearance, cmd = max(scored)
-        return cmd, clearance
+        c = self.clearances(s, self._escapes, zones)
+        best = int(np.argmax(c))
+        return float(self._escapes[best]), float(c[best])
 
     def command(self, s: LateralState, cmd: float, tick_s: float) -> tuple[float, bool]:
         """The roll command to fly for the next tick and whether the guard overrode ``cmd``."""

@@ -115,3 +115,23 @@ def test_no_constant_command_takes_a_guarded_aircraft_into_the_zone(
         return  # no way out from here: the start check refuses such poses
     least, _ = fly(req, start, cmd, 15.0, guarded=True)
     assert least >= 0.0
+
+
+def test_look_ahead_tracks_agree_with_the_simulator() -> None:
+    """The guard's closed-form roll and quadrature tracks match RK4 of eq. (29) within 0.2 m
+    over the whole look-ahead (the guard keeps a 0.5 m margin)."""
+    import numpy as np
+
+    req = one_zone_mission(30.0, 10.0, 60.0)
+    fence = Geofence(req)
+    p = lateral_params(req)
+    wx, wy = req.wind.components_m_s
+    steps = 10 * round(fence.lookahead_s / 0.1)  # the guard samples every 0.1 s
+    for phi0 in (-0.5, 0.0, 0.4):
+        for cmd in (-0.6, -0.2, 0.0, 0.3, 0.52):  # ±0.6 beyond the bank limit: saturated
+            s = LateralState(100.0, -100.0, 0.7, phi0)
+            xs, ys = fence.tracks(s, np.array([cmd]))
+            r = s
+            for _ in range(steps):
+                r = rk4_step(r, cmd, 0.01, p, wx, wy)
+            assert math.hypot(xs[0, -1] - r.x_m, ys[0, -1] - r.y_m) < 0.2
