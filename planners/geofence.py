@@ -29,6 +29,12 @@ GUARD_MARGIN_M = 0.5
 (3.3 m chords cut ≤ 0.07 m into a 20 m disc) and the quadrature error (~0.01 m)."""
 
 
+SPARE_RATE_M_S = 300.0
+"""Most the best candidate's clearance can shrink per second, whatever is flown: in a 0.05 s tick
+the roll can move 0.07 rad (eq. 24), which bends a 9 s look-ahead by ≤ 6 m, and the heading
+0.025 rad against the candidate's, ≤ 5 m at 200 m; so a check with S m to spare covers
+⌊S / (300 m/s · tick)⌋ more ticks (15 m per 0.05 s tick) unchecked."""
+
 GUARD_TURN_RAD = 2 * math.pi / 3
 """How far round a look-ahead turn must stay clear. 4 s (the start check's 55°) is too short for
 a zone of 50 m and more: the turn away is clear for 4 s and enters after; 120° was clear in every
@@ -59,6 +65,7 @@ class Geofence:
         self._t = GUARD_STEP_S * np.arange(max(1, round(lookahead_s / GUARD_STEP_S)) + 1)
         lim = self._params.bank_limit_rad
         self._escapes = np.array([lim, -lim, 0.0, lim / 2, -lim / 2])
+        self._credit = 0  # ticks that need no check
         # farthest the aircraft gets in the look-ahead, plus the step to come
         ground = self._params.airspeed_m_s + math.hypot(self._wx, self._wy)
         self._reach_m = ground * (lookahead_s + 1.0) + 1.0
@@ -100,8 +107,12 @@ class Geofence:
 
     def viable(self, s: LateralState, zones: np.ndarray, first: float | None = None) -> bool:
         """Whether some constant command (the escapes, and ``first``) keeps ``s`` clear."""
+        return self._spare(s, zones, first) >= 0.0
+
+    def _spare(self, s: LateralState, zones: np.ndarray, first: float | None) -> float:
+        """The best candidate's clearance beyond the margin (m; negative: no way out)."""
         cmds = self._escapes if first is None else np.append(self._escapes, first)
-        return bool((self.clearances(s, cmds, zones) >= GUARD_MARGIN_M).any())
+        return float(self.clearances(s, cmds, zones).max()) - GUARD_MARGIN_M
 
     def has_way_out(self, s: LateralState) -> bool:
         """Whether some constant command keeps ``s`` clear of every zone (or none is near)."""
@@ -116,11 +127,16 @@ class Geofence:
 
     def command(self, s: LateralState, cmd: float, tick_s: float) -> tuple[float, bool]:
         """The roll command to fly for the next tick and whether the guard overrode ``cmd``."""
+        if self._credit > 0:  # the last check had room to spare for this tick too
+            self._credit -= 1
+            return cmd, False
         zones = self._near(s)
         if zones.size == 0:
             return cmd, False
         nxt = rk4_step(s, cmd, tick_s, self._params, self._wx, self._wy)
-        if self.viable(nxt, zones, first=cmd):
+        spare = self._spare(nxt, zones, cmd)
+        if spare >= 0.0:
+            self._credit = int(spare // (SPARE_RATE_M_S * tick_s))
             return cmd, False
         escape, _ = self.best_escape(s, zones)
         return escape, True
