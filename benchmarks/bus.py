@@ -14,11 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -55,7 +57,29 @@ def sample_plan(seq: int, nodes: int = 25) -> Plan:
     )
 
 
-def plan_latency(n: int, tmp: Path) -> dict[str, float]:
+WAKEUP_PROBE = """
+import json, time
+late = []
+end = time.perf_counter() + {seconds}
+while time.perf_counter() < end:
+    t0 = time.perf_counter()
+    time.sleep(0.001)
+    late.append((time.perf_counter() - t0 - 0.001) * 1e3)
+late.sort()
+n = len(late)
+print(json.dumps({{"wakeups": n, "p50_ms": late[n // 2], "p99_ms": late[int(0.99 * n)],
+                  "max_ms": late[-1], "over_2ms": sum(1 for x in late if x > 2.0) / n}}))
+"""
+"""A process that sleeps 1 ms at a time and records how late it wakes: what the machine adds to
+any message delivery (a receiving thread wakes the same way), measured beside the latency run."""
+
+
+def wakeup_probe(seconds: float) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-c", WAKEUP_PROBE.format(seconds=seconds)],
+                            stdout=subprocess.PIPE, text=True)
+
+
+def plan_latency(n: int, tmp: Path) -> dict[str, Any]:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = spawn("router", "router", ["router", "--listen", endpoint], tmp / "logs")
@@ -83,11 +107,14 @@ def plan_latency(n: int, tmp: Path) -> dict[str, float]:
             pub.put(payloads[i])
         time.sleep(0.3)
         lat.clear()
+        probe = wakeup_probe(n * 0.0022)
         for i in range(50, n + 50):
             sent[i] = time.perf_counter()
             pub.put(payloads[i])
             time.sleep(0.002)  # 500 plans/s: 20 missions replanning at 4 Hz is 80/s
         done.wait(10)
+        out, _ = probe.communicate(timeout=60)
+        wakeup = json.loads(out)
         sub.undeclare()
         pub.undeclare()
         pub_s.close()
@@ -100,6 +127,7 @@ def plan_latency(n: int, tmp: Path) -> dict[str, float]:
         "p50_ms": percentile(lat, 50),
         "p99_ms": percentile(lat, 99),
         "max_ms": max(lat) if lat else math.nan,
+        "machine_wakeup_late_ms": wakeup,
     }
 
 
@@ -180,6 +208,12 @@ def main() -> int:
         print(
             f"  {lat['messages']} plans of {lat['payload_bytes']} B: p50 {lat['p50_ms']:.3f} ms"
             f"  p99 {lat['p99_ms']:.3f} ms  max {lat['max_ms']:.3f} ms"
+        )
+        w = lat["machine_wakeup_late_ms"]
+        print(
+            f"  meanwhile a 1 ms sleep woke late by p50 {w['p50_ms']:.3f} ms, p99 "
+            f"{w['p99_ms']:.3f} ms, max {w['max_ms']:.1f} ms; {100 * w['over_2ms']:.2f} % "
+            f"of {w['wakeups']} wake-ups over 2 ms late (the machine's share of the p99)"
         )
         for x in result.get("concurrent", []):  # type: ignore[attr-defined]
             print(
