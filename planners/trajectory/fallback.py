@@ -3,8 +3,10 @@
 Order of preference: the shifted previous solution (its remaining commands, re-checked from
 the measured state, see ``MissionPlanner._fallback``); beyond its end, or without one, the best
 of three constant commands (bank-limit left, bank-limit right, wings level), each simulated for
-``LOOKAHEAD_S``: the one whose closest approach to any inflated zone, or to the area's edge, is
-largest (ties: the turn away from the nearest zone).
+``LOOKAHEAD_S``: one that stays out of every inflated zone if any does (else the deepest
+clearance), and among those the one whose closest approach to a zone or to the area's edge is
+largest (ties: the turn away from the nearest zone). Zones rank first: a paper-preset flight
+outside the area had chosen, for its edge clearance, a turn that entered a zone by 0.34 m.
 """
 
 from __future__ import annotations
@@ -33,21 +35,25 @@ def away_turn_sign(state: LateralState, request: MissionRequest) -> float:
 LOOKAHEAD_S = 15.0
 
 
-def _clearance(xs: Array, ys: Array, request: MissionRequest) -> float:
+def _clearance(xs: Array, ys: Array, request: MissionRequest) -> tuple[float, float]:
+    """(zone score, overall clearance): the zone clearance capped at 0, so that staying out of
+    the zones (eq. 50) ranks first and the area's edge (eq. 49) only among the zone-clear."""
     b = request.map.bounds
     edge = np.minimum.reduce([xs - b.x_min_m, b.x_max_m - xs, ys - b.y_min_m, b.y_max_m - ys])
-    return min(float(edge.min()), zone_clearance(xs, ys, request))
+    zone = zone_clearance(xs, ys, request)
+    return min(zone, 0.0), min(float(edge.min()), zone)
 
 
 def best_constant_command(state: LateralState, request: MissionRequest) -> float:
-    """The constant roll command that keeps the most clearance over the lookahead."""
+    """The constant roll command that keeps the most clearance over the lookahead: out of the
+    zones first, then away from the area's edge."""
     away = away_turn_sign(state, request) * math.radians(request.vehicle.bank_limit_deg)
-    best_cmd, best_clear = away, -math.inf
+    best_cmd, best = away, (-math.inf, -math.inf)
     for cmd in (away, -away, 0.0):
         xs, ys = constant_command_track(state, cmd, LOOKAHEAD_S, 0.125, request)
-        clear = _clearance(xs, ys, request)
-        if clear > best_clear + 1e-6:
-            best_cmd, best_clear = cmd, clear
+        zone, overall = _clearance(xs, ys, request)
+        if zone > best[0] + 1e-6 or (abs(zone - best[0]) <= 1e-6 and overall > best[1] + 1e-6):
+            best_cmd, best = cmd, (zone, overall)
     return best_cmd
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from planners.ahp import resolve_weights
 from planners.escape import check_start_escape
+from planners.geofence import Geofence
 from planners.guidance import Guidance, GuidanceInfeasible
 from planners.trajectory.base import BUDGET, Array, HorizonSolution
 from planners.trajectory.fallback import away_turn_sign, rollout, safe_turn, zones_clear
@@ -120,6 +121,7 @@ class MissionPlanner:
             self.horizon = SkytetherHorizon(request, self.guidance, self.weights,
                                             max_iter=max_iter or 60)
         self.dt_s = self.horizon.dt
+        self.fence = Geofence(request)
         self.fallbacks_total = 0
         self.deadline_misses_total = 0
         self.solves = 0
@@ -129,6 +131,11 @@ class MissionPlanner:
         t = self.request.target
         r = self.request.planner.arrival_radius_m
         return math.hypot(state.x_m - t.x_m, state.y_m - t.y_m) <= r
+
+    def _arrives(self, fine: list[tuple[float, float]]) -> bool:
+        t = self.request.target
+        r = self.request.planner.arrival_radius_m
+        return any(math.hypot(x - t.x_m, y - t.y_m) <= r for x, y in fine)
 
     def _beyond(self, states: Array) -> float:
         lim = math.radians(self.request.vehicle.bank_limit_deg)
@@ -153,6 +160,9 @@ class MissionPlanner:
             fine: list[tuple[float, float]] = []
             flown = rollout(state, res.roll_cmd, res.dt_s, self.request, fine)
             ok = zones_clear(np.array(fine), self.request, tol_m=-CHECK_MARGIN_M)
+            # recursive safety: the horizon must end where some constant turn still keeps out
+            # of every zone (planners/geofence.py), unless the aircraft arrives on the way
+            ok = ok and (self._arrives(fine) or self.fence.has_way_out(_lateral(flown[-1])))
         if ok and res is not None:
             out = PlanOutcome(
                 t0_s=t_s, dt_s=res.dt_s, states=flown, roll_cmd=res.roll_cmd.copy(),
