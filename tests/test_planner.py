@@ -177,36 +177,31 @@ def test_fallback_rechecks_the_shifted_plan_from_the_measured_state():
 
 
 def test_a_plan_that_ends_with_no_way_out_of_a_zone_is_not_flown():
-    """Recursive safety: a solver answer whose 6 s rollout is clear but ends 56 m short of a zone,
-    heading at it (no turn avoids it from there), is rejected for the fallback; the same answer
-    with the zone 200 m farther is flown."""
+    """Recursive safety (`paper` preset): a solver answer whose 6 s rollout is clear but ends
+    56 m short of a zone, heading at it (no turn avoids it from there), is rejected for the
+    fallback; the same answer with the zone 200 m farther is flown."""
     from planners.trajectory.base import HorizonSolution
     from planners.trajectory.fallback import rollout, zones_clear
 
-    def straight_on(req: MissionRequest) -> HorizonSolution:
-        s = LateralState(req.start.x_m, req.start.y_m, 0.0)
-        cmds = np.zeros(24)
-        return HorizonSolution(states=rollout(s, cmds, 0.25, req), roll_cmd=cmds, dt_s=0.25,
-                               status="Solve_Succeeded", success=True, iterations=3,
-                               solve_ms=1.0, objective=0.0)
-
-    # start (40, 250) heading East: the 6 s horizon ends at x ≈ 179 m
+    start = LateralState(40.0, 250.0, 0.0)  # heading East: the 6 s horizon ends at x ≈ 179 m
     for zone_x, rejected in ((270.0, True), (470.0, False)):
         req = small_request(zones=[(zone_x, 250.0, 30.0)], target=(650.0, 250.0),
-                            bounds=PROPERTY)
+                            bounds=PROPERTY, preset="paper")
         planner = MissionPlanner(req)
-        answer = straight_on(req)
+        dt, n = planner.dt_s, planner.horizon.M
+        cmds = np.zeros(n)
+        answer = HorizonSolution(states=rollout(start, cmds, dt, req), roll_cmd=cmds, dt_s=dt,
+                                 status="Solve_Succeeded", success=True, iterations=3,
+                                 solve_ms=1.0, objective=0.0)
         planner.horizon.solve = lambda *_a, _r=answer, **_k: _r  # type: ignore[method-assign]
         fine: list[tuple[float, float]] = []
-        rollout(LateralState(req.start.x_m, req.start.y_m, 0.0), answer.roll_cmd, 0.25, req, fine)
+        rollout(start, cmds, dt, req, fine)
         assert zones_clear(np.array(fine), req, tol_m=0.0)  # the horizon itself is clear
-        out = planner.plan(LateralState(req.start.x_m, req.start.y_m, 0.0), 0.0)
+        out = planner.plan(start, 0.0)
         assert out.stats.fallback is rejected, zone_x
-        if rejected:
-            fine = []
-            rollout(LateralState(req.start.x_m, req.start.y_m, 0.0), out.roll_cmd, out.dt_s,
-                    req, fine)
-            assert zones_clear(np.array(fine), req, tol_m=0.0)
+        fine = []
+        rollout(start, out.roll_cmd, out.dt_s, req, fine)
+        assert zones_clear(np.array(fine), req, tol_m=0.0)
 
 
 def test_a_start_heading_into_a_zone_it_cannot_avoid_is_refused_by_name():

@@ -160,9 +160,12 @@ class MissionPlanner:
             fine: list[tuple[float, float]] = []
             flown = rollout(state, res.roll_cmd, res.dt_s, self.request, fine)
             ok = zones_clear(np.array(fine), self.request, tol_m=-CHECK_MARGIN_M)
-            # recursive safety: the horizon must end where some constant turn still keeps out
-            # of every zone (planners/geofence.py), unless the aircraft arrives on the way
-            ok = ok and (self._arrives(fine) or self.fence.has_way_out(_lateral(flown[-1])))
+            # recursive safety (`paper` preset): the horizon must end where some constant turn
+            # still keeps out of every zone (planners/geofence.py), unless it arrives on the way;
+            # not for `skytether`, whose horizons often end in corridors between zones that no
+            # constant turn clears (the guidance route does): 16 → 415 fallbacks in the sweep
+            if ok and self.preset == "paper":
+                ok = self._arrives(fine) or self.fence.has_way_out(_lateral(flown[-1]))
         if ok and res is not None:
             out = PlanOutcome(
                 t0_s=t_s, dt_s=res.dt_s, states=flown, roll_cmd=res.roll_cmd.copy(),
