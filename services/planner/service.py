@@ -586,6 +586,7 @@ class PlannerService:
                 }
             )
         self._publish_status(status, m)
+        log.info("mission %s %s: %s", m.request.mission_id, state, reason)
         self.pool.forget(m.request.mission_id)
 
     def _publish_status(self, status: MissionStatus, m: Mission | None = None) -> None:
