@@ -166,9 +166,12 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--record", type=Path, default=None,
                     help="also run the recorder, MCAP logs into DIR/nN-kK/ (for skytether audit)")
+    ap.add_argument("--logs", type=Path, default=None,
+                    help="keep each run's service logs in DIR/nN-kK/logs/ (default: discarded)")
     args = ap.parse_args()
     rows = []
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as tmp:
+        d = str(args.logs) if args.logs is not None else tmp
         for n in [int(x) for x in args.planners.split(",")]:
             for k in [int(x) for x in args.missions.split(",")]:
                 row = run(n, k, args.speed, Path(d), args.record)
