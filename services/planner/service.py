@@ -47,6 +47,7 @@ from services.bus.codec import (
     peek_mission_id,
 )
 from services.bus.session import connected
+from services.gcwatch import watch_gc
 from services.planner.ownership import owner, ranking
 from services.planner.workers import SolverPool
 
@@ -134,6 +135,7 @@ class PlannerService:
             s.liveliness().declare_token(keys.alive("planner", self.instance)),
         ]
         self._watchdog.start()
+        watch_gc(log)
         log.info("planner %s ready", self.instance)
 
     def stop(self) -> None:

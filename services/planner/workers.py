@@ -22,7 +22,14 @@ _PLANNERS: dict[str, Any] = {}
 
 
 def _warm() -> int:
+    import logging
+
     import planners.trajectory  # noqa: F401  (import CasADi once, before the first mission)
+    from services.gcwatch import watch_gc
+
+    logging.basicConfig(level=logging.INFO,
+                        format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
+    watch_gc(logging.getLogger("skytether.worker"))
 
     return os.getpid()
 

@@ -27,6 +27,7 @@ from planners.tracking import (
 from schemas import TERMINAL_STATES, MissionRecord, MissionRequest, MissionStatus, Plan, Telemetry
 from services.bus import keys
 from services.bus.codec import JSON, BadMessage, decode, decode_sample, encode, payload_bytes
+from services.gcwatch import watch_gc
 from services.vehicle.models import FlownAircraft, make_aircraft
 
 log = logging.getLogger("skytether.vehicle")
@@ -94,6 +95,7 @@ class VehicleService:
             s.liveliness().declare_token(keys.alive("vehicle", self.instance)),
         ]
         self._thread.start()
+        watch_gc(log)
         log.info(
             "vehicle fleet %s ready (model %s, speed ×%g)", self.instance, self.model, self.speed
         )
