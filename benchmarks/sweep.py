@@ -1,11 +1,13 @@
 """Sweep of the `skytether` preset over seeded maps (issue 4 §6 goals), in parallel processes.
 
-    python benchmarks/sweep.py [--maps 20] [--processes 2] [--json] [--out FILE]
+    python benchmarks/sweep.py [--maps 20] [--processes 2] [--json] [--out FILE] [--paper-steps 3]
 
-The cases of `skytether reproduce tables` without the slow `paper` preset: the default map and
-``--maps`` seeded maps × Steps 1–3 × {no wind, 10 m/s at 60°}. Prints the §6 goals (arrival,
-incursions, undefined commands, trend, envelope gaps, Step 3 against the shortest flyable path)
-and every case that did not arrive or lies more than 15 % above the lower envelope.
+The cases of `skytether reproduce tables` (by default without the slow `paper` preset): the
+default map and ``--maps`` seeded maps × Steps 1–3 × {no wind, 10 m/s at 60°}; ``--paper-steps``
+adds the `paper` preset at those steps and the goal "better than paper where both arrive".
+Prints the §6 goals (arrival, incursions, undefined commands, trend, envelope gaps, Step 3
+against the shortest flyable path) and every `skytether` case that did not arrive or lies more
+than 15 % above the lower envelope.
 """
 
 from __future__ import annotations
@@ -25,17 +27,28 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def _case(job: tuple[int, str, int]) -> dict[str, Any]:
     from planners.scenarios import default_mission
     from schemas.mission import WindSpec
-    from services.cli.plan_cmd import PAPER_WIND, STEPS, _with, envelope_for, run_mission
+    from services.cli.plan_cmd import (
+        PAPER_BUDGET_S,
+        PAPER_TIME_LIMIT_S,
+        PAPER_WIND,
+        STEPS,
+        _with,
+        envelope_for,
+        run_mission,
+    )
 
-    seed, wname, si = job
+    seed, wname, si, preset = job
     wind = WindSpec() if wname == "no_wind" else PAPER_WIND
     w = STEPS[si]
-    req = _with(default_mission(seed), weights=w, wind=wind, preset="skytether")
+    req = _with(default_mission(seed), weights=w, wind=wind, preset=preset)
+    if preset == "paper":  # as `reproduce tables` flies it
+        req.planner.solve_budget_s = PAPER_BUDGET_S
+        req.planner.time_limit_s = PAPER_TIME_LIMIT_S
     env = envelope_for(req)
     run = run_mission(req, bar=False)
     m = run.metrics
     return {
-        "seed": seed, "wind": wname, "preset": "skytether", "step": si + 1, "w_target": w[0],
+        "seed": seed, "wind": wname, "preset": preset, "step": si + 1, "w_target": w[0],
         "metrics": m.model_dump(),
         "envelope_disconnection_s": env.disconnection_at(m.flight_time_s),
         "envelope_shortest_s": env.shortest_flight_s,
@@ -52,15 +65,22 @@ def main() -> int:
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--out", help="write every case as JSON here")
+    ap.add_argument("--paper-steps", default="",
+                    help="also fly the `paper` preset at these steps, e.g. 3 or 1,2,3 (slow: "
+                         "~1 min per case), for the goal 'better than paper where both arrive'")
     args = ap.parse_args()
     seeds = [DEFAULT_SEED, *[s for s in range(1, args.maps + 2) if s != DEFAULT_SEED][:args.maps]]
-    jobs = [(s, w, si) for s in seeds for w in ("no_wind", "wind_10_at_60") for si in range(3)]
+    winds = ("no_wind", "wind_10_at_60")
+    jobs = [(s, w, si, "skytether") for s in seeds for w in winds for si in range(3)]
+    paper_steps = [int(x) - 1 for x in args.paper_steps.split(",") if x.strip()]
+    jobs += [(s, w, si, "paper") for s in seeds for w in winds for si in paper_steps]
     t0 = time.perf_counter()
     with get_context("spawn").Pool(max(1, args.processes)) as pool:
         rows = pool.map(_case, jobs, chunksize=1)
     cases = [Case(**r) for r in rows]
     goals = summarise(cases, {}, {}, DEFAULT_SEED)["goals"]
-    goals = {k: v for k, v in goals.items() if not k.startswith(("paper", "better"))}
+    if not paper_steps:
+        goals = {k: v for k, v in goals.items() if not k.startswith(("paper", "better"))}
     goals["wall_s"] = round(time.perf_counter() - t0, 1)
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=1, default=float))
@@ -71,7 +91,7 @@ def main() -> int:
         print(f"{k:<44}{v:.4g}" if isinstance(v, float) else f"{k:<44}{v}")
     print("\ncases not arrived or > 15 % above the envelope:")
     for c in cases:
-        if not c.ok or c.envelope_gap > ENVELOPE_TOL:
+        if c.preset == "skytether" and (not c.ok or c.envelope_gap > ENVELOPE_TOL):
             m = c.metrics
             print(f"  seed {c.seed:3d} {c.wind:14s} step {c.step}: reached {m['reached']}, "
                   f"flight {m['flight_time_s']:.1f} s, disconnection "
