@@ -57,11 +57,13 @@ def best_constant_command(state: LateralState, request: MissionRequest) -> float
     return best_cmd
 
 
-def safe_turn(state: LateralState, request: MissionRequest, n: int, dt: float
-              ) -> tuple[Array, Array]:
-    """States and commands of the best constant command (see the module), n intervals."""
+def safe_turn(state: LateralState, request: MissionRequest, n: int, dt: float,
+              cmd: float | None = None) -> tuple[Array, Array]:
+    """States and commands of ``cmd`` held (default: the best constant command, see the
+    module), n intervals."""
     params = lateral_params(request)
-    cmd = best_constant_command(state, request)
+    if cmd is None:
+        cmd = best_constant_command(state, request)
     wx, wy = request.wind.components_m_s
     states = [state]
     sub = max(1, math.ceil(dt / 0.05))

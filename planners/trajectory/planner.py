@@ -164,8 +164,7 @@ class MissionPlanner:
             # still keeps out of every zone (planners/geofence.py), unless it arrives on the way;
             # not for `skytether`, whose horizons often end in corridors between zones that no
             # constant turn clears (the guidance route does): 16 → 415 fallbacks in the sweep
-            if ok and self.preset == "paper":
-                ok = self._arrives(fine) or self.fence.has_way_out(_lateral(flown[-1]))
+            ok = ok and self._way_out(fine, flown)
         if ok and res is not None:
             out = PlanOutcome(
                 t0_s=t_s, dt_s=res.dt_s, states=flown, roll_cmd=res.roll_cmd.copy(),
@@ -201,17 +200,35 @@ class MissionPlanner:
                 if missing > 0:
                     # beyond the previous horizon: the best constant turn from where it ends
                     end = rollout(state, cmds, self.dt_s, self.request)[-1]
-                    _s, ext = safe_turn(_lateral(end), self.request, missing, self.dt_s)
+                    _s, ext = safe_turn(_lateral(end), self.request, missing, self.dt_s,
+                                        self._escape(_lateral(end)))
                     cmds = np.concatenate([cmds, ext])
                 # flown from the measured state, the shifted commands must still clear every
                 # zone (the aircraft may have drifted, or the tail may be an earlier fallback's)
                 fine: list[tuple[float, float]] = []
                 states = rollout(state, cmds, self.dt_s, self.request, fine)
-                if zones_clear(np.array(fine), self.request, tol_m=0.0):
+                if zones_clear(np.array(fine), self.request, tol_m=0.0) and self._way_out(
+                        fine, states):
                     kind = "shifted previous solution"
                     return self._fb_outcome(t0, states, cmds, status, solve_ms, iters, kind)
-        states, cmds = safe_turn(state, self.request, n, self.dt_s)
+        escape = self._escape(state)
+        states, cmds = safe_turn(state, self.request, n, self.dt_s, escape)
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
+
+    def _way_out(self, fine: list[tuple[float, float]], states: Array) -> bool:
+        """`paper` preset: the horizon ends where some constant turn keeps out of every zone
+        (or the aircraft arrives on the way); always true for `skytether` (see ``plan``)."""
+        if self.preset != "paper":
+            return True
+        return self._arrives(fine) or self.fence.has_way_out(_lateral(states[-1]))
+
+    def _escape(self, state: LateralState) -> float | None:
+        """`paper` preset: the geofence's constant command with the most clearance from here
+        (roll lag included); None for `skytether` (the fallback module's choice)."""
+        if self.preset != "paper" or not self.request.map.no_fly_zones:
+            return None
+        zones = np.arange(len(self.request.map.no_fly_zones))
+        return self.fence.best_escape(state, zones)[0]
 
     def _fb_outcome(self, t0: float, states: Array, cmds: Array, status: str, solve_ms: float,
                     iters: int, kind: str) -> PlanOutcome:
