@@ -48,6 +48,12 @@ def guard_lookahead_s(params: LateralParams) -> float:
     return params.roll_time_constant_s + GUARD_TURN_RAD / rate
 
 
+def _cumtrapz(f: np.ndarray) -> np.ndarray:
+    """∫₀ᵗ f along each row on the 0.1 s grid (trapezoid rule), starting at 0."""
+    steps = np.cumsum(GUARD_STEP_S / 2 * (f[:, 1:] + f[:, :-1]), axis=1)
+    return np.concatenate([np.zeros((f.shape[0], 1)), steps], axis=1)
+
+
 class Geofence:
     """The viability guard of one mission (its map, vehicle and steady wind)."""
 
@@ -84,17 +90,9 @@ class Geofence:
         t = self._t[None, :]
         phi = u + (s.phi_rad - u) * np.exp(-t / p.roll_time_constant_s)
         rate = G * np.tan(phi) / p.airspeed_m_s
-        h = GUARD_STEP_S / 2
-        psi = s.psi_rad + np.concatenate(
-            [np.zeros((len(cmds), 1)), np.cumsum(h * (rate[:, 1:] + rate[:, :-1]), axis=1)],
-            axis=1)
-        vx = p.airspeed_m_s * np.cos(psi) + self._wx
-        vy = p.airspeed_m_s * np.sin(psi) + self._wy
-        zero = np.zeros((len(cmds), 1))
-        xs = s.x_m + np.concatenate([zero, np.cumsum(h * (vx[:, 1:] + vx[:, :-1]), axis=1)],
-                                    axis=1)
-        ys = s.y_m + np.concatenate([zero, np.cumsum(h * (vy[:, 1:] + vy[:, :-1]), axis=1)],
-                                    axis=1)
+        psi = s.psi_rad + _cumtrapz(rate)
+        xs = s.x_m + _cumtrapz(p.airspeed_m_s * np.cos(psi) + self._wx)
+        ys = s.y_m + _cumtrapz(p.airspeed_m_s * np.sin(psi) + self._wy)
         return xs, ys
 
     def clearances(self, s: LateralState, cmds: np.ndarray, zones: np.ndarray) -> np.ndarray:
@@ -124,6 +122,11 @@ class Geofence:
         c = self.clearances(s, self._escapes, zones)
         best = int(np.argmax(c))
         return float(self._escapes[best]), float(c[best])
+
+    def escape(self, s: LateralState) -> float | None:
+        """The best escape's φ_cmd from ``s`` against every zone, or None on a map without."""
+        zones = np.arange(self._zx.size)
+        return None if zones.size == 0 else self.best_escape(s, zones)[0]
 
     def command(self, s: LateralState, cmd: float, tick_s: float) -> tuple[float, bool]:
         """The roll command to fly for the next tick and whether the guard overrode ``cmd``."""

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -45,6 +47,33 @@ def straight_plan(req: object, seq: int, t0: float, seconds: float = 30.0) -> Pl
     )
 
 
+@contextmanager
+def accepted_mission(session: zenoh.Session, req: object,
+                     before_reply: Callable[[], None] | None = None) -> Iterator[Collector]:
+    """Act as the planner of ``req``: answer the fleet's record query (after ``before_reply``),
+    collect the vehicle's telemetry, and announce the mission accepted."""
+    mid, vid = req.mission_id, req.vehicle_id  # type: ignore[attr-defined]
+    tel = Collector()
+
+    def on_record(query: zenoh.Query) -> None:
+        if before_reply is not None:
+            before_reply()
+        status = MissionStatus(mission_id=mid, state="accepted", planner_id="test")
+        query.reply(keys.mission(mid), encode(MissionRecord(request=req, status=status)))
+
+    q = session.declare_queryable(keys.mission(mid), on_record)
+    sub = session.declare_subscriber(
+        keys.telemetry(vid), lambda smp: tel.add(decode(payload_bytes(smp.payload), Telemetry))
+    )
+    try:
+        time.sleep(0.3)
+        session.put(keys.status(mid), encode(MissionStatus(mission_id=mid, state="accepted")))
+        yield tel
+    finally:
+        sub.undeclare()
+        q.undeclare()
+
+
 def test_a_plan_published_before_the_vehicle_spawned_is_flown(
     tmp_path: Path, router_endpoint: str, services: list[ServiceProcess]
 ) -> None:
@@ -53,45 +82,32 @@ def test_a_plan_published_before_the_vehicle_spawned_is_flown(
     session = open_client(router_endpoint)
     req = quick_mission("early", "uav-early")
     plan = straight_plan(req, 0, 0.0)
-    tel = Collector()
     record_asked = Collector()
 
-    def on_record(query: zenoh.Query) -> None:
+    def plan_first() -> None:
         # the plan goes out first, then the record (without it) is answered
         session.put(keys.plan("early"), encode(plan), encoding=JSON)
         time.sleep(0.2)
-        status = MissionStatus(mission_id="early", state="accepted", planner_id="test")
-        query.reply(keys.mission("early"), encode(MissionRecord(request=req, status=status)))
         record_asked.add(True)
 
     try:
-        q = session.declare_queryable(keys.mission("early"), on_record)
-        sub = session.declare_subscriber(
-            keys.telemetry("uav-early"),
-            lambda s: tel.add(decode(payload_bytes(s.payload), Telemetry)),
-        )
-        time.sleep(0.3)
-        session.put(
-            keys.status("early"), encode(MissionStatus(mission_id="early", state="accepted"))
-        )
-        assert record_asked.event.wait(10)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            flying = [t for t in tel.snapshot() if t.mode == "tracking"]  # type: ignore[attr-defined]
-            if flying and flying[-1].t_s >= 1.0:
-                break
-            time.sleep(0.05)
-        assert flying, "the vehicle never took off on the early plan"
-        # it flew the early plan from its first tick through the plan's 1 s of freshness
-        assert flying[0].t_s <= 0.1 and flying[-1].t_s >= 1.0
-        assert {t.plan_sequence for t in flying} == {0}
-        # after the plan's freshness runs out (1 s of mission time) it loiters safely
-        deadline = time.monotonic() + 10
-        while tel.snapshot()[-1].mode != "loiter" and time.monotonic() < deadline:  # type: ignore[attr-defined]
-            time.sleep(0.05)
-        assert tel.snapshot()[-1].mode == "loiter"  # type: ignore[attr-defined]
-        sub.undeclare()
-        q.undeclare()
+        with accepted_mission(session, req, plan_first) as tel:
+            assert record_asked.event.wait(10)
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:
+                flying = [t for t in tel.snapshot() if t.mode == "tracking"]  # type: ignore[attr-defined]
+                if flying and flying[-1].t_s >= 1.0:
+                    break
+                time.sleep(0.05)
+            assert flying, "the vehicle never took off on the early plan"
+            # it flew the early plan from its first tick through the plan's 1 s of freshness
+            assert flying[0].t_s <= 0.1 and flying[-1].t_s >= 1.0
+            assert {t.plan_sequence for t in flying} == {0}
+            # after the plan's freshness runs out (1 s of mission time) it loiters safely
+            deadline = time.monotonic() + 10
+            while tel.snapshot()[-1].mode != "loiter" and time.monotonic() < deadline:  # type: ignore[attr-defined]
+                time.sleep(0.05)
+            assert tel.snapshot()[-1].mode == "loiter"  # type: ignore[attr-defined]
     finally:
         session.close()
 
@@ -114,39 +130,24 @@ def test_the_fleet_geofence_turns_away_from_a_plan_into_a_zone(
 
     req = MissionRequest.model_validate(doc)
     inflated = zone["radius_m"] + req.vehicle.safety_radius_m
-    tel = Collector()
-
-    def on_record(query: zenoh.Query) -> None:
-        status = MissionStatus(mission_id="fence", state="accepted", planner_id="test")
-        query.reply(keys.mission("fence"), encode(MissionRecord(request=req, status=status)))
 
     try:
-        q = session.declare_queryable(keys.mission("fence"), on_record)
-        sub = session.declare_subscriber(
-            keys.telemetry("uav-fence"),
-            lambda smp: tel.add(decode(payload_bytes(smp.payload), Telemetry)),
-        )
-        time.sleep(0.3)
-        session.put(
-            keys.status("fence"), encode(MissionStatus(mission_id="fence", state="accepted"))
-        )
-        seq, t0 = 0, 0.0
-        deadline = time.monotonic() + 9.0  # 18 s of mission time: 420 m straight on
-        while time.monotonic() < deadline:
-            session.put(keys.plan("fence"), encode(straight_plan(req, seq, t0)), encoding=JSON)
-            seq += 1
-            time.sleep(0.2)
-            got = tel.snapshot()
-            if got:
-                t0 = got[-1].t_s  # type: ignore[attr-defined]
-        flown = [t for t in tel.snapshot() if t.mode != "waiting"]  # type: ignore[attr-defined]
-        assert flown and flown[-1].t_s > 12.0  # type: ignore[attr-defined]
-        modes = {t.mode for t in flown}  # type: ignore[attr-defined]
-        assert "avoid" in modes and "tracking" in modes
-        least = min(math.hypot(t.x_m - zone["x_m"], t.y_m - zone["y_m"])  # type: ignore[attr-defined]
-                    for t in flown) - inflated
-        assert least >= 0.0, least
-        sub.undeclare()
-        q.undeclare()
+        with accepted_mission(session, req) as tel:
+            seq, t0 = 0, 0.0
+            deadline = time.monotonic() + 9.0  # 18 s of mission time: 420 m straight on
+            while time.monotonic() < deadline:
+                session.put(keys.plan("fence"), encode(straight_plan(req, seq, t0)), encoding=JSON)
+                seq += 1
+                time.sleep(0.2)
+                got = tel.snapshot()
+                if got:
+                    t0 = got[-1].t_s  # type: ignore[attr-defined]
+            flown = [t for t in tel.snapshot() if t.mode != "waiting"]  # type: ignore[attr-defined]
+            assert flown and flown[-1].t_s > 12.0  # type: ignore[attr-defined]
+            modes = {t.mode for t in flown}  # type: ignore[attr-defined]
+            assert "avoid" in modes and "tracking" in modes
+            least = min(math.hypot(t.x_m - zone["x_m"], t.y_m - zone["y_m"])  # type: ignore[attr-defined]
+                        for t in flown) - inflated
+            assert least >= 0.0, least
     finally:
         session.close()

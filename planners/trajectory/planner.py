@@ -121,7 +121,7 @@ class MissionPlanner:
             self.horizon = SkytetherHorizon(request, self.guidance, self.weights,
                                             max_iter=max_iter or 60)
         self.dt_s = self.horizon.dt
-        self.fence = Geofence(request)
+        self.fence = Geofence(request) if self.preset == "paper" else None
         self.fallbacks_total = 0
         self.deadline_misses_total = 0
         self.solves = 0
@@ -211,24 +211,21 @@ class MissionPlanner:
                         fine, states):
                     kind = "shifted previous solution"
                     return self._fb_outcome(t0, states, cmds, status, solve_ms, iters, kind)
-        escape = self._escape(state)
-        states, cmds = safe_turn(state, self.request, n, self.dt_s, escape)
+        states, cmds = safe_turn(state, self.request, n, self.dt_s, self._escape(state))
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
 
     def _way_out(self, fine: list[tuple[float, float]], states: Array) -> bool:
         """`paper` preset: the horizon ends where some constant turn keeps out of every zone
         (or the aircraft arrives on the way); always true for `skytether` (see ``plan``)."""
-        if self.preset != "paper":
+        if self.fence is None:
             return True
         return self._arrives(fine) or self.fence.has_way_out(_lateral(states[-1]))
 
     def _escape(self, state: LateralState) -> float | None:
         """`paper` preset: the geofence's constant command with the most clearance from here
-        (roll lag included); None for `skytether` (the fallback module's choice)."""
-        if self.preset != "paper" or not self.request.map.no_fly_zones:
-            return None
-        zones = np.arange(len(self.request.map.no_fly_zones))
-        return self.fence.best_escape(state, zones)[0]
+        (roll lag included); None for `skytether` or without zones (the fallback module's
+        choice)."""
+        return None if self.fence is None else self.fence.escape(state)
 
     def _fb_outcome(self, t0: float, states: Array, cmds: Array, status: str, solve_ms: float,
                     iters: int, kind: str) -> PlanOutcome:

@@ -47,10 +47,6 @@ APPROACH_TURNS = 3.0
 the turn-radius excess of the wind-corrected Dubins time to the target (0 turns it off)."""
 APPROACH_BLEND_TURNS = 0.75
 """Width of that hand-over (turn radii)."""
-APPROACH_RATE_AT = "target"
-"""Where the approach's turn excess is priced at W_o1 + W_o2·o: ``target`` (where the turning is
-flown; default), ``end`` (the horizon's end: a horizon ending in coverage beside a target out of
-coverage paid 10× less and circled there) or ``max`` of the two (docs/formulation.md §2)."""
 SIGHT_MARGIN_M = 10.0
 SIGHT_SOFTNESS_M = 10.0
 """The approach term fades out as the segment to the target comes within ~this of a zone."""
@@ -217,12 +213,8 @@ class SkytetherNlp:
                 gap = ca.sqrt((zones[0, j] - qM[0] - u * ex_) ** 2
                               + (zones[1, j] - qM[1] - u * ey_) ** 2 + 1e-6) - zones[2, j]
                 near = near * 0.5 * (1 + ca.tanh((gap - SIGHT_MARGIN_M) / SIGHT_SOFTNESS_M))
-            if APPROACH_RATE_AT == "target":
-                rate = w_t + w_c * outage(tgt)
-            elif APPROACH_RATE_AT == "max":
-                rate = w_t + w_c * ca.fmax(outage(qM), outage(tgt))
-            else:
-                rate = w_t + w_c * outage(qM)
+            # priced where the turning is flown: at the target (docs/formulation.md §2)
+            rate = w_t + w_c * outage(tgt)
             heading_term = near * rate * excess + (1 - near) * heading_term
         J = J + qM[4] * heading_term
         self.equality = equality
@@ -414,7 +406,7 @@ def nlp_key(request: MissionRequest, max_iter: int) -> str:
         request.wind.speed_m_s, max_iter, SOLVER, ACCEPTABLE_ITER, HEADING_TERM,
         APPROACH_TURNS, APPROACH_BLEND_TURNS, SIGHT_MARGIN_M, SIGHT_SOFTNESS_M, INTERCEPT_ITER,
         INTERCEPT_DAMPING, BOX_UNTIL_ARRIVAL, DUBINS_CELL_M, DUBINS_EXTENT_TURNS, DUBINS_SMOOTH_M,
-        ARRIVAL_MARGIN_M, ARRIVAL_SOFTNESS_M, APPROACH_RATE_AT,
+        ARRIVAL_MARGIN_M, ARRIVAL_SOFTNESS_M,
     ], sort_keys=True)
 
 

@@ -49,6 +49,7 @@ def plan_is_newer(new: Plan, old: Plan | None) -> bool:
 class SimVehicle:
     request: MissionRequest
     aircraft: FlownAircraft
+    geofence: Geofence
     plan: Plan | None = None
     t_s: float = 0.0
     seq: int = 0
@@ -56,7 +57,6 @@ class SimVehicle:
     loiter_dir: int = 0
     finished: bool = False
     arrived: bool = False
-    geofence: Geofence | None = None
     loitering: bool = False
 
 
@@ -250,16 +250,14 @@ class VehicleService:
         else:
             v.loitering = False
         mode = "loiter" if v.loitering else "tracking"
-        if v.geofence is not None:
-            # the last line of defence (planners/geofence.py): keep a way out of every zone
-            cmd, overridden = v.geofence.command(state, cmd, TICK_S)
-            if overridden:
-                if v.mode != "avoid":
-                    log.warning("mission %s: geofence: the %s command leaves no way out of a "
-                                "no-fly zone at t=%.2f s, turning away", req.mission_id,
-                                mode, v.t_s)
-                mode = "avoid"
-                self.counters["avoid_ticks"] += 1
+        # the last line of defence (planners/geofence.py): keep a way out of every zone
+        cmd, overridden = v.geofence.command(state, cmd, TICK_S)
+        if overridden:
+            if v.mode != "avoid":
+                log.warning("mission %s: geofence: the %s command leaves no way out of a "
+                            "no-fly zone at t=%.2f s, turning away", req.mission_id, mode, v.t_s)
+            mode = "avoid"
+            self.counters["avoid_ticks"] += 1
         v.mode = mode
         v.aircraft.step(cmd, TICK_S)
 
