@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def _case(job: tuple[int, str, int]) -> dict[str, Any]:
     from planners.scenarios import default_mission
     from schemas.mission import WindSpec
+    from services.cli.common import CliError
     from services.cli.plan_cmd import (
         PAPER_BUDGET_S,
         PAPER_TIME_LIMIT_S,
@@ -34,6 +35,7 @@ def _case(job: tuple[int, str, int]) -> dict[str, Any]:
         STEPS,
         _with,
         envelope_for,
+        flyable_envelope_for,
         run_mission,
     )
 
@@ -45,6 +47,10 @@ def _case(job: tuple[int, str, int]) -> dict[str, Any]:
         req.planner.solve_budget_s = PAPER_BUDGET_S
         req.planner.time_limit_s = PAPER_TIME_LIMIT_S
     env = envelope_for(req)
+    try:
+        fly = flyable_envelope_for(req)
+    except CliError:  # reported as NaN (not judged) instead of ending the sweep
+        fly = None
     run = run_mission(req, bar=False)
     m = run.metrics
     return {
@@ -52,6 +58,9 @@ def _case(job: tuple[int, str, int]) -> dict[str, Any]:
         "metrics": m.model_dump(),
         "envelope_disconnection_s": env.disconnection_at(m.flight_time_s),
         "envelope_shortest_s": env.shortest_flight_s,
+        "flyable_disconnection_s": (fly.disconnection_at(m.flight_time_s) if fly is not None
+                                    else math.nan),
+        "flyable_shortest_s": fly.shortest_flight_s if fly is not None else math.nan,
         "undefined_commands": int(sum(1 for c in run.roll_cmd if not math.isfinite(float(c)))),
     }
 
@@ -89,14 +98,16 @@ def main() -> int:
         return 0
     for k, v in goals.items():
         print(f"{k:<44}{v:.4g}" if isinstance(v, float) else f"{k:<44}{v}")
-    print("\ncases not arrived or > 15 % above the envelope:")
+    print("\ncases not arrived or > 15 % above an envelope (heading-free / flyable):")
     for c in cases:
-        if c.preset == "skytether" and (not c.ok or c.envelope_gap > ENVELOPE_TOL):
+        if c.preset == "skytether" and (not c.ok or c.envelope_gap > ENVELOPE_TOL
+                                        or c.flyable_gap > ENVELOPE_TOL):
             m = c.metrics
             print(f"  seed {c.seed:3d} {c.wind:14s} step {c.step}: reached {m['reached']}, "
                   f"flight {m['flight_time_s']:.1f} s, disconnection "
                   f"{m['disconnection_time_s']:.1f} s, envelope {c.envelope_disconnection_s:.1f} s"
-                  f" ({c.envelope_gap:+.0%}), fallbacks {m['fallbacks']}")
+                  f" ({c.envelope_gap:+.0%}) / {c.flyable_disconnection_s:.1f} s "
+                  f"({c.flyable_gap:+.0%}), fallbacks {m['fallbacks']}")
     return 0
 
 

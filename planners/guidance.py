@@ -310,6 +310,8 @@ class Guidance:
             return
         self.request = request
         self.weights = weights
+        self.field_weights = weights
+        """The weights the field was computed for (raised W_o2 under ``max_outage_s``)."""
         lat = None
         for m in (margin_m, margin_m / 2, 1.0):  # narrow gaps: retry with a smaller margin
             lat = build_lattice(request, spacing_m=spacing_m, margin_m=m)

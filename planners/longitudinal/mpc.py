@@ -167,6 +167,9 @@ class MpcController:
             or abs(du_e) > self._du[0] + tol
             or abs(du_t) > self._du[1] + tol
         )
+        # the QP meets its bounds to its tolerance (~1e-9); the applied input meets them exactly
+        u = np.clip(np.clip(u, self.u_prev - self._du, self.u_prev + self._du),
+                    self._umin, self._umax)
         pv[:NXC] = z[:NXC]
         np.subtract(u, lin.u_trim, out=pv[NXC : NXC + 2])
         pv[NXC + 2 :] = self.d_hat

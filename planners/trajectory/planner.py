@@ -26,6 +26,9 @@ GUIDANCE_MARGIN_M = 8.0
 GUIDANCE_MARGIN_PER_WIND_S = 1.5
 """Guidance clearance grows with the wind (m per m/s): downwind the ground turn radius grows from
 ~95 m to ~190 m at 10 m/s, so narrow lattice gaps a point mass can use are not flyable."""
+HEADING_MARGIN_M = 2.0
+"""Clearance of the heading lattice's primitives beyond r_area + r_uav (turn radii are built in,
+so no wind allowance)."""
 CHECK_MARGIN_M = 0.3
 """A plan is accepted only if its rollout keeps this much beyond r_area + r_uav at every 0.05 s
 sub-step (the chord between sub-steps sags < 0.01 m)."""
@@ -114,12 +117,15 @@ class MissionPlanner:
 
             self.horizon = PaperHorizon(request, self.weights, max_iter=max_iter or 150)
         else:
-            from planners.trajectory.skytether_nlp import SkytetherHorizon
+            from planners.heading_lattice import HeadingField
+            from planners.trajectory.skytether_nlp import HEADING_FIELD, SkytetherHorizon
 
             margin = GUIDANCE_MARGIN_M + GUIDANCE_MARGIN_PER_WIND_S * request.wind.speed_m_s
             self.guidance = Guidance(request, w, margin_m=margin)
+            self.field = (HeadingField(request, self.guidance.field_weights,
+                                       margin_m=HEADING_MARGIN_M) if HEADING_FIELD else None)
             self.horizon = SkytetherHorizon(request, self.guidance, self.weights,
-                                            max_iter=max_iter or 60)
+                                            max_iter=max_iter or 60, field=self.field)
         self.dt_s = self.horizon.dt
         self.fence = Geofence(request) if self.preset == "paper" else None
         self.fallbacks_total = 0

@@ -33,6 +33,7 @@ from scipy.ndimage import gaussian_filter, minimum_filter
 
 from planners.cache import LruCache
 from planners.guidance import Guidance
+from planners.heading_lattice import UNIFORM_HEADINGS, HeadingField
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
 from planners.trajectory.model import bspline3, rk4
 from schemas.mission import MissionRequest
@@ -41,7 +42,12 @@ NODE_STEP_S = 0.25
 HORIZON_FACTOR = 1.0
 """The skytether horizon is this multiple of N·Ts (the paper's 6 s)."""
 HEADING_TERM = 1.5
-"""Weight of the terminal heading term (0 turns it off)."""
+"""Weight of the local terminal heading term, used only without the heading field (0: off)."""
+HEADING_FIELD: str | bool = "excess"
+"""Terminal heading pricing away from the target: "value" — the flyable cost-to-go V(x, y, θ)
+of the heading lattice (planners/heading_lattice.py, θ the ground track) replaces V(x, y);
+"excess" — V(x, y) + the lattice's heading excess H(x, y, θ); False — V(x, y) + the local
+heading term."""
 APPROACH_TURNS = 3.0
 """Within about this many (air) turn radii of the target the terminal heading term gives way to
 the turn-radius excess of the wind-corrected Dubins time to the target (0 turns it off)."""
@@ -111,7 +117,11 @@ class SkytetherNlp:
         zones = ca.SX.sym("zones", 3, ZONE_SLOTS)  # x, y, inflated radius
         origin = ca.SX.sym("origin", 2)
         coef = ca.SX.sym("coef", P, P)  # rows y, columns x
-        p = ca.vertcat(x0, wind, w, tgt, ca.vec(zones), origin, ca.vec(coef))
+        NU = UNIFORM_HEADINGS if HEADING_FIELD else 0
+        hcoef = [ca.SX.sym(f"hcoef{u}", P, P) for u in range(NU)]  # V(x, y, θ_u)
+        p = ca.vertcat(x0, wind, w, tgt, ca.vec(zones), origin, ca.vec(coef),
+                       *[ca.vec(c) for c in hcoef])
+        self.NU = NU
         self.n_p = int(p.shape[0])
 
         # stage variables X_k = [x, y, ψ, φ, A, u⁻] (A: not-yet-arrived indicator, u⁻: the
@@ -141,6 +151,21 @@ class SkytetherNlp:
             bx = ca.vertcat(*[bspline3(tx - i) for i in range(P)])
             by = ca.vertcat(*[bspline3(ty - j) for j in range(P)])
             return ca.mtimes(by.T, ca.mtimes(coef, bx))
+
+        def value3(q: ca.SX) -> ca.SX:
+            # V(x, y, θ): cubic B-splines in x, y and (periodic) in the ground track θ
+            tx = (q[0] - origin[0]) / PATCH_SPACING_M
+            ty = (q[1] - origin[1]) / PATCH_SPACING_M
+            bx = ca.vertcat(*[bspline3(tx - i) for i in range(P)])
+            by = ca.vertcat(*[bspline3(ty - j) for j in range(P)])
+            track = ca.atan2(v * ca.sin(q[2]) + wind[1], v * ca.cos(q[2]) + wind[0])
+            tu = track / (2 * math.pi / NU)
+            acc = ca.SX(0.0)
+            for u in range(NU):
+                d = tu - u
+                d = d - NU * ca.floor((d + NU / 2) / NU)  # periodic; B vanishes at the wrap
+                acc = acc + bspline3(d) * ca.mtimes(by.T, ca.mtimes(hcoef[u], bx))
+            return acc
 
         g: list[ca.SX] = []
         lbg: list[float] = []
@@ -184,9 +209,8 @@ class SkytetherNlp:
                 J = J + scale * BOX_WEIGHT * (xk[4] if BOX_UNTIL_ARRIVAL else 1.0) * box
         qM = X[M]
         VM = value(qM)
-        J = J + qM[4] * VM
         heading_term = ca.SX(0.0)
-        if HEADING_TERM:
+        if HEADING_TERM and not HEADING_FIELD:
             # heading-aware cost-to-go: V ignores ψ; a terminal heading away from the descent
             # direction −∇V costs about R_turn·|∇V|·(1 − cos Δψ) (a U-turn ≈ 2 R_turn of flight)
             gV = ca.gradient(VM, qM)[:2]
@@ -215,8 +239,18 @@ class SkytetherNlp:
                 near = near * 0.5 * (1 + ca.tanh((gap - SIGHT_MARGIN_M) / SIGHT_SOFTNESS_M))
             # priced where the turning is flown: at the target (docs/formulation.md §2)
             rate = w_t + w_c * outage(tgt)
-            heading_term = near * rate * excess + (1 - near) * heading_term
-        J = J + qM[4] * heading_term
+            if HEADING_FIELD == "value":  # away from the target the flyable V(x, y, θ)
+                J = J + qM[4] * (near * (VM + rate * excess) + (1 - near) * value3(qM))
+            elif HEADING_FIELD == "excess":
+                J = J + qM[4] * (VM + near * rate * excess + (1 - near) * value3(qM))
+            else:
+                J = J + qM[4] * (VM + near * rate * excess + (1 - near) * heading_term)
+        elif HEADING_FIELD == "value":
+            J = J + qM[4] * value3(qM)
+        elif HEADING_FIELD == "excess":
+            J = J + qM[4] * (VM + value3(qM))
+        else:
+            J = J + qM[4] * (VM + heading_term)
         self.equality = equality
 
         stages: list[ca.SX] = []
@@ -291,13 +325,18 @@ class SkytetherNlp:
 
     def parameters(self, x0: Array, wind: tuple[float, float], weights: tuple[float, float],
                    target: tuple[float, float], zones: Array, origin: tuple[float, float],
-                   coef: Array) -> Array:
+                   coef: Array, hvals: Array | None = None) -> Array:
         zs = np.full((3, ZONE_SLOTS), 0.0)
         zs[0, :], zs[1, :] = FAR, FAR
         m = min(ZONE_SLOTS, zones.shape[1])
         zs[:, :m] = zones[:, :m]
-        return np.concatenate([x0, wind, weights, target, zs.ravel(order="F"), origin,
-                               coef.ravel(order="F")])
+        parts: list[Array] = [np.asarray(a, dtype=float).ravel() for a in (
+            x0, wind, weights, target, zs.ravel(order="F"), origin, coef.ravel(order="F"))]
+        if self.NU:
+            assert hvals is not None and hvals.shape[2] == self.NU
+            parts += [np.asarray(hvals[:, :, u], dtype=float).ravel(order="F")
+                      for u in range(self.NU)]
+        return np.concatenate(parts)
 
     def solve(self, p: Array, u_prev: float, guess: Array | None, lam_g: Array | None = None,
               lam_x: Array | None = None, cold: bool = False
@@ -404,7 +443,8 @@ def nlp_key(request: MissionRequest, max_iter: int) -> str:
         request.planner.model_dump(include={"horizon_steps", "step_s", "arrival_radius_m",
                                             "solve_budget_s"}),
         request.wind.speed_m_s, max_iter, SOLVER, ACCEPTABLE_ITER, HEADING_TERM,
-        APPROACH_TURNS, APPROACH_BLEND_TURNS, SIGHT_MARGIN_M, SIGHT_SOFTNESS_M, INTERCEPT_ITER,
+        HEADING_FIELD, APPROACH_TURNS, APPROACH_BLEND_TURNS, SIGHT_MARGIN_M, SIGHT_SOFTNESS_M,
+        INTERCEPT_ITER,
         INTERCEPT_DAMPING, BOX_UNTIL_ARRIVAL, DUBINS_CELL_M, DUBINS_EXTENT_TURNS, DUBINS_SMOOTH_M,
         ARRIVAL_MARGIN_M, ARRIVAL_SOFTNESS_M,
     ], sort_keys=True)
@@ -419,10 +459,13 @@ class SkytetherHorizon:
     """Receding-horizon use of :class:`SkytetherNlp`: parameters, slots, warm starts."""
 
     def __init__(self, request: MissionRequest, guidance: Guidance, weights: tuple[float, float],
-                 *, max_iter: int = 60) -> None:
+                 *, max_iter: int = 60, field: HeadingField | None = None) -> None:
         self.nlp = shared_nlp(request, max_iter=max_iter)
         self.request = request
         self.guidance = guidance
+        if self.nlp.NU and field is None:
+            raise ValueError("the skytether NLP's terminal cost needs a HeadingField")
+        self.field = field
         self.weights = weights
         self.dt = self.nlp.dt
         self.M = self.nlp.M
@@ -494,10 +537,15 @@ class SkytetherHorizon:
             st = np.stack([sx, sy, np.full_like(ts, x0[2]), np.zeros_like(ts)], axis=1)
             guess = nlp.pack(st, np.zeros(self.M), u_prev)
         ox, oy, vals = self.guidance.patch(float(x0[0]), float(x0[1]), nlp.half, self.stride)
+        hvals = None
+        if self.field is not None and nlp.NU:
+            hox, hoy, hvals = self.field.patch(float(x0[0]), float(x0[1]), nlp.half,
+                                               self.stride, excess=HEADING_FIELD == "excess")
+            assert abs(hox - ox) < 1e-9 and abs(hoy - oy) < 1e-9  # one lattice, one origin
         p = nlp.parameters(
             x0, self.request.wind.components_m_s, self.weights,
             (self.request.target.x_m, self.request.target.y_m),
-            self.zone_slots(float(x0[0]), float(x0[1])), (ox, oy), vals,
+            self.zone_slots(float(x0[0]), float(x0[1])), (ox, oy), vals, hvals,
         )
         cold = self.failures > 0
         res, z, lg, lx = nlp.solve(p, u_prev, guess, None if cold else lam_g,

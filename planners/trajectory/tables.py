@@ -23,6 +23,9 @@ class Case:
     envelope_disconnection_s: float
     envelope_shortest_s: float
     undefined_commands: int = 0
+    flyable_disconnection_s: float = math.nan
+    """The flyable envelope (heading lattice, turn radii built in) at the same flight time."""
+    flyable_shortest_s: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -31,11 +34,20 @@ class Case:
     @property
     def envelope_gap(self) -> float:
         """(disconnection − envelope at the same flight time) / envelope (≤ 0 is on or below)."""
-        env = self.envelope_disconnection_s
-        d = float(self.metrics["disconnection_time_s"])
-        if not math.isfinite(env):
-            return math.inf if d > 0 else 0.0
-        return (d - env) / max(env, 1e-9)
+        return _gap(float(self.metrics["disconnection_time_s"]), self.envelope_disconnection_s)
+
+    @property
+    def flyable_gap(self) -> float:
+        """The same gap against the flyable envelope (NaN when it was not computed)."""
+        if math.isnan(self.flyable_disconnection_s):
+            return math.nan
+        return _gap(float(self.metrics["disconnection_time_s"]), self.flyable_disconnection_s)
+
+
+def _gap(d: float, env: float) -> float:
+    if not math.isfinite(env):
+        return math.inf if d > 0 else 0.0
+    return (d - env) / max(env, 1e-9)
 
 
 def _by(cases: list[Case], **kw: Any) -> list[Case]:
@@ -60,6 +72,7 @@ def summarise(cases: list[Case], paper3: Mapping[str, Sequence[float]],
                 "reached": [c.metrics["reached"] for c in rows],
                 "incursions": [c.metrics["nfz_incursions"] for c in rows],
                 "envelope_disconnection_s": [c.envelope_disconnection_s for c in rows],
+                "flyable_disconnection_s": [c.flyable_disconnection_s for c in rows],
             }
         tables[name] = t
     sky = _by(cases, preset="skytether")
@@ -75,8 +88,11 @@ def summarise(cases: list[Case], paper3: Mapping[str, Sequence[float]],
                     and m1["flight_time_s"] > m3["flight_time_s"] - TREND_TOL_S):
                 trend_ok += 1
     gaps = [c.envelope_gap for c in sky if c.ok]
+    fgaps = [c.flyable_gap for c in sky if c.ok and not math.isnan(c.flyable_gap)]
     step3 = [c for c in sky if c.step == 3 and c.ok]
     short = [c.metrics["flight_time_s"] / c.envelope_shortest_s - 1 for c in step3]
+    fshort = [c.metrics["flight_time_s"] / c.flyable_shortest_s - 1 for c in step3
+              if not math.isnan(c.flyable_shortest_s)]
     better = better_n = 0
     for c in sky:
         other = _by(cases, seed=c.seed, wind=c.wind, preset="paper", step=c.step)
@@ -104,6 +120,13 @@ def summarise(cases: list[Case], paper3: Mapping[str, Sequence[float]],
         "step3_within_2pct_of_shortest_fraction": _frac(
             sum(1 for s in short if s <= SHORTEST_TOL), len(short)),
         "step3_excess_over_shortest_max": max(short) if short else None,
+        "within_15pct_of_flyable_envelope_fraction": _frac(
+            sum(1 for g in fgaps if g <= ENVELOPE_TOL), len(fgaps)),
+        "flyable_envelope_gap_max": max(fgaps) if fgaps else None,
+        "flyable_envelope_gap_median": sorted(fgaps)[len(fgaps) // 2] if fgaps else None,
+        "step3_within_2pct_of_flyable_shortest_fraction": _frac(
+            sum(1 for s in fshort if s <= SHORTEST_TOL), len(fshort)),
+        "step3_excess_over_flyable_shortest_max": max(fshort) if fshort else None,
         "better_than_paper_fraction": _frac(better, better_n),
         "better_than_paper_cases": better_n,
         "paper_default_map_arrivals": sum(1 for c in paper_default if c.metrics["reached"]),
@@ -141,8 +164,10 @@ def table_markdown(summary: dict[str, Any]) -> str:
                 _f(x) for x in r["flight_s"]) + " |")
             lines.append(f"| {preset}: reached | " + " | ".join(
                 _f(x) for x in r["reached"]) + " |")
-            lines.append(f"| {preset}: envelope disconnection at that flight time (s) | "
+            lines.append(f"| {preset}: heading-free envelope at that flight time (s) | "
                          + " | ".join(_f(x) for x in r["envelope_disconnection_s"]) + " |")
+            lines.append(f"| {preset}: flyable envelope at that flight time (s) | "
+                         + " | ".join(_f(x) for x in r.get("flyable_disconnection_s", [])) + " |")
         lines.append("")
     lines += ["## Goals (issue 4 §6)", "", "| goal | measured |", "|---|---|"]
     for k, v in summary["goals"].items():

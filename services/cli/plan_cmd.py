@@ -15,7 +15,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from planners.ahp import resolve_weights
-from planners.guidance import Envelope, Guidance, GuidanceInfeasible, lower_envelope
+from planners.guidance import Envelope, GuidanceInfeasible, lower_envelope
 from planners.scenarios import DEFAULT_SEED, default_mission
 from planners.trajectory import MissionPlanner, OfflineRun, fly_offline
 from schemas.mission import AhpJudgment, MissionRequest, ObjectiveWeights, WindSpec
@@ -191,8 +191,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     out = metrics_json(run)
     if args.plot:
         route = None
-        if req.planner.preset == "skytether":
-            route = Guidance(req, w).route_xy()
+        if req.planner.preset == "skytether":  # the flyable route the terminal cost follows
+            from planners.heading_lattice import HeadingField
+            from planners.trajectory.planner import HEADING_MARGIN_M
+
+            route = HeadingField(req, w, margin_m=HEADING_MARGIN_M).route_xy()
         plot_runs(Path(args.plot), req, [("flown", run, "tab:blue", "-")],
                   f"{req.mission_id}: W_o1={w.w_target:.2f}, W_o2={w.w_connectivity:.2f}, "
                   f"preset {req.planner.preset}", route)
@@ -226,6 +229,16 @@ def envelope_for(req: MissionRequest) -> Envelope:
         raise CliError(str(exc)) from None
 
 
+def flyable_envelope_for(req: MissionRequest) -> Envelope:
+    """The flyable envelope (heading lattice from the start state, planners/heading_lattice)."""
+    from planners.heading_lattice import flyable_envelope
+
+    try:
+        return flyable_envelope(req)
+    except GuidanceInfeasible as exc:
+        raise CliError(str(exc)) from None
+
+
 @handles_errors
 def cmd_pareto(args: argparse.Namespace) -> int:
     from tqdm import tqdm
@@ -240,6 +253,7 @@ def cmd_pareto(args: argparse.Namespace) -> int:
         if p not in ("skytether", "paper"):
             raise CliError(f"--presets: unknown preset {p!r} (skytether, paper)")
     env = envelope_for(req)
+    fly = flyable_envelope_for(req)
     results: dict[str, list[dict[str, Any]]] = {p: [] for p in presets}
     jobs = [(p, w) for p in presets for w in ws]
     for p, w in tqdm(jobs, desc="pareto", disable=args.json):
@@ -253,10 +267,13 @@ def cmd_pareto(args: argparse.Namespace) -> int:
         "envelope": {"flight_time_s": env.hull_t.tolist(),
                      "disconnection_time_s": env.hull_d.tolist(),
                      "points": [vars(pt) for pt in env.points]},
+        "flyable_envelope": {"flight_time_s": fly.hull_t.tolist(),
+                             "disconnection_time_s": fly.hull_d.tolist(),
+                             "points": [vars(pt) for pt in fly.points]},
         "runs": results,
     }
     (out / "pareto.json").write_text(json.dumps(doc, indent=2, default=float))
-    _plot_pareto(out / "pareto.png", env, results)
+    _plot_pareto(out / "pareto.png", env, results, fly)
     if args.json:
         print_json(doc)
     else:
@@ -266,22 +283,26 @@ def cmd_pareto(args: argparse.Namespace) -> int:
                 print(f"  W_o1={row['w_target']:.2f}  flight {row['flight_time_s']:6.2f} s  "
                       f"disconnection {row['disconnection_time_s']:6.2f} s  "
                       f"reached {row['reached']}")
-        print(f"envelope: {len(env.hull_t)} hull points; shortest flight "
-              f"{env.shortest_flight_s:.2f} s; least disconnection {env.hull_d.min():.2f} s")
+        for name, e in (("heading-free envelope", env), ("flyable envelope", fly)):
+            print(f"{name}: {len(e.hull_t)} hull points; shortest flight "
+                  f"{e.shortest_flight_s:.2f} s; least disconnection {e.hull_d.min():.2f} s")
         print(f"wrote {out / 'pareto.png'} and {out / 'pareto.json'}")
     return 0
 
 
-def _plot_pareto(path: Path, env: Envelope, results: dict[str, list[dict[str, Any]]]) -> None:
+def _plot_pareto(path: Path, env: Envelope, results: dict[str, list[dict[str, Any]]],
+                 fly: Envelope | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 5))
-    ax.plot(env.hull_t, env.hull_d, "k-", lw=1.5, label="graph lower envelope")
+    ax.plot(env.hull_t, env.hull_d, "k:", lw=1.2, label="heading-free lattice envelope")
     ax.plot([p.flight_time_s for p in env.points], [p.disconnection_time_s for p in env.points],
-            "k.", ms=4)
+            "k.", ms=3)
+    if fly is not None:
+        ax.plot(fly.hull_t, fly.hull_d, "k-", lw=1.5, label="flyable envelope (turn radius)")
     marks = {"skytether": ("tab:blue", "o"), "paper": ("tab:orange", "s")}
     for p, rows in results.items():
         ok = [r for r in rows if r["reached"]]
@@ -330,7 +351,7 @@ def _reproduce_tables(args: argparse.Namespace) -> int:
             for wname, wind in winds:
                 for si, w in enumerate(STEPS):
                     jobs.append((seed, wname, wind, preset, si, w))
-    envelopes: dict[tuple[int, str], Envelope] = {}
+    envelopes: dict[tuple[int, str], tuple[Envelope, Envelope]] = {}
     cases: list[Case] = []
     figure_runs: dict[tuple[str, str], list[tuple[str, OfflineRun, str, str]]] = {}
     for seed, wname, wind, preset, si, w in tqdm(jobs, desc="tables", disable=args.json):
@@ -339,14 +360,16 @@ def _reproduce_tables(args: argparse.Namespace) -> int:
             req.planner.solve_budget_s = PAPER_BUDGET_S
             req.planner.time_limit_s = PAPER_TIME_LIMIT_S
         if (seed, wname) not in envelopes:
-            envelopes[(seed, wname)] = envelope_for(req)
-        env = envelopes[(seed, wname)]
+            envelopes[(seed, wname)] = (envelope_for(req), flyable_envelope_for(req))
+        env, fly = envelopes[(seed, wname)]
         run = run_mission(req, bar=False)
         m = run.metrics
         cases.append(Case(seed=seed, wind=wname, preset=preset, step=si + 1, w_target=w[0],
                           metrics=m.model_dump(), envelope_disconnection_s=(
                               env.disconnection_at(m.flight_time_s)),
                           envelope_shortest_s=env.shortest_flight_s,
+                          flyable_disconnection_s=fly.disconnection_at(m.flight_time_s),
+                          flyable_shortest_s=fly.shortest_flight_s,
                           undefined_commands=int(sum(1 for c in run.roll_cmd
                                                      if not math.isfinite(float(c))))))
         # partial results survive an interrupted run

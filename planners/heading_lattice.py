@@ -1,0 +1,459 @@
+"""A flyable guidance lattice: position × track direction with turn-radius primitives (issue 4 §2).
+
+States are (node, k): a point of the square lattice (``spacing_m``) and one of the 16 track
+directions θ_k of the lattice moves (0°, 26.6°, 45°, …). From each state three motion
+primitives leave: straight along θ_k to the next lattice point, and a turn to θ_{k±1} made of a
+straight segment and a circular arc that ends on a lattice point with the new direction. The
+arc's ground radius is at least the wind-corrected turn radius over the headings it sweeps,
+
+    R_g(θ) = v_g(θ)² / (g · tan φ_guide · cos c(θ)),   sin c = W sin(θ − ω) / v,
+
+the tightest ground-track curvature of a coordinated turn at bank φ_guide under steady wind
+(eq. 24–29: the ground acceleration v·ψ̇ = g tan φ is perpendicular to the air velocity, c is the
+crab angle). φ_guide = ``BANK_FRACTION`` · φ_max leaves the horizon NLP room to correct. Edge
+costs are those of the heading-free lattice (planners/guidance.py): W_o1 · flight time at the
+wind-corrected ground speed + W_o2 · time outside coverage, integrated along the primitive.
+
+Dijkstra from every state within the arrival radius of the target gives V(x, y, θ), the
+cost-to-go of a flyable path (the horizon NLP's terminal cost); a weight sweep from the start
+state gives the flyable lower envelope of the trade-off (docs/formulation.md, guidance §2).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from planners.cache import LruCache
+from planners.guidance import (
+    OFFSETS,
+    SAMPLE_M,
+    Envelope,
+    EnvelopePoint,
+    GuidanceInfeasible,
+    _lower_hull,
+    _rasters,
+    ground_speed,
+)
+from planners.guidance import RASTER_M as _RASTER_M
+from schemas.mission import MissionRequest, ObjectiveWeights
+
+Array = NDArray[np.float64]
+G = 9.80665
+
+DIRS: tuple[tuple[int, int], ...] = tuple(sorted(OFFSETS, key=lambda o: math.atan2(o[1], o[0])
+                                                 % (2 * math.pi)))
+"""The 16 lattice moves ordered by direction: track direction k is that of DIRS[k]."""
+NK = len(DIRS)
+THETA = np.array([math.atan2(dj, di) for di, dj in DIRS])
+BANK_FRACTION = 0.8
+"""The guidance plans its turns at this fraction of the bank limit (24° of 30°)."""
+MAX_CELLS = 24
+"""Turn primitives end within this many lattice cells of their start."""
+EXCESS_CAP = 0.25
+"""V(x, y, θ) is capped at the node's best direction plus this fraction of the cost of two full
+turns (W_o1 + W_o2)·2·2πR/v: a direction the lattice cannot continue from (its primitives are
+50–70 m long) is usually still flyable by a sharper turn, and uncapped (a full loop) the field
+was too rough for the NLP (docs/formulation.md, guidance §3)."""
+UNIFORM_HEADINGS = 16
+"""V is resampled to this many uniform track directions for the NLP's periodic spline."""
+
+
+def ground_turn_radius(theta: Array, airspeed: float, bank_rad: float, wind_x: float,
+                       wind_y: float) -> Array:
+    """R_g(θ): the tightest ground-track radius at track θ (module docstring)."""
+    w = math.hypot(wind_x, wind_y)
+    om = math.atan2(wind_y, wind_x)
+    sin_c = np.clip(w * np.sin(theta - om) / airspeed, -0.99, 0.99)
+    vg = ground_speed(theta, airspeed, wind_x, wind_y)
+    return np.asarray(vg**2 / (G * math.tan(bank_rad) * np.sqrt(1.0 - sin_c**2)))
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """A motion primitive from direction k: the lattice offset it ends at, its end direction and
+    samples along it (offsets from the start, track direction, arc length of each sample)."""
+
+    k_end: int
+    di: int
+    dj: int
+    px: Array
+    py: Array
+    theta: Array
+    ds: Array
+
+
+def _sampled(segments: list[tuple[str, float, float]], theta0: float, turn: int
+             ) -> tuple[Array, Array, Array, Array]:
+    """Samples every ≤ SAMPLE_M along straight ('s', length) and arc ('a', radius, angle)
+    segments, midpoint rule: positions, directions, lengths."""
+    x = y = 0.0
+    th = theta0
+    px, py, pt, ds = [], [], [], []
+    for kind, a, b in segments:
+        length = a if kind == "s" else a * b
+        n = max(1, math.ceil(length / SAMPLE_M))
+        step = length / n
+        for _ in range(n):
+            if kind == "s":
+                mx, my, mt = x + 0.5 * step * math.cos(th), y + 0.5 * step * math.sin(th), th
+                x += step * math.cos(th)
+                y += step * math.sin(th)
+            else:
+                dth = turn * step / a
+                mt = th + 0.5 * dth
+                mx = x + a * turn * (math.sin(th + 0.5 * dth) - math.sin(th))
+                my = y - a * turn * (math.cos(th + 0.5 * dth) - math.cos(th))
+                x, y = (x + a * turn * (math.sin(th + dth) - math.sin(th)),
+                        y - a * turn * (math.cos(th + dth) - math.cos(th)))
+                th += dth
+            px.append(mx)
+            py.append(my)
+            pt.append(mt)
+            ds.append(step)
+    return np.array(px), np.array(py), np.array(pt), np.array(ds)
+
+
+def primitives(h: float, radius: float | Array) -> list[list[Primitive]]:
+    """For each direction k: straight, and turns to k+1 and k−1 (the tightest corner and the
+    earliest turn) whose arc radius is at least ``radius`` (a scalar, or R_g at each direction:
+    the larger of the two ends' is required)."""
+    radii = np.broadcast_to(np.asarray(radius, dtype=float), (NK,))
+    out: list[list[Primitive]] = []
+    cells = np.arange(-MAX_CELLS, MAX_CELLS + 1)
+    A, B = np.meshgrid(cells, cells, indexing="ij")
+    for k in range(NK):
+        di, dj = DIRS[k]
+        ea = np.array([math.cos(THETA[k]), math.sin(THETA[k])])
+        length = h * math.hypot(di, dj)
+        sx, sy, st, sds = _sampled([("s", length, 0.0)], THETA[k], 1)
+        prims = [Primitive(k, di, dj, sx, sy, st, sds)]
+        for turn in (1, -1):
+            k2 = (k + turn) % NK
+            delta = abs((THETA[k2] - THETA[k] + math.pi) % (2 * math.pi) - math.pi)
+            mid = 0.5 * (radii[k] + radii[k2])
+            need_r = max(radii[k], radii[k2], mid)
+            eb = np.array([math.cos(THETA[k2]), math.sin(THETA[k2])])
+            # end point d = t·e_a + u·e_b: t along the old direction to the corner, u after it
+            det = ea[0] * eb[1] - ea[1] * eb[0]
+            dx, dy = h * A, h * B
+            t = (dx * eb[1] - dy * eb[0]) / det
+            u = (ea[0] * dy - ea[1] * dx) / det
+            tan_half = math.tan(delta / 2)
+            need = need_r * tan_half
+            ok = (t >= need - 1e-9) & (u >= need - 1e-9)
+            if not ok.any():
+                continue
+            # two shapes: the tightest corner (least max(t, u)) and the earliest turn (least
+            # t: the arc starts at once, what an escape from a zone just ahead needs)
+            picks = []
+            for score in (np.maximum(t, u) + 1e-3 * (t + u), t + 1e-3 * u):
+                idx = np.unravel_index(int(np.argmin(np.where(ok, score, np.inf))), score.shape)
+                if idx not in picks:
+                    picks.append(idx)
+            for i in picks:
+                tt, uu = float(t[i]), float(u[i])
+                rho = min(tt, uu) / tan_half
+                segs = [("s", tt - rho * tan_half, 0.0), ("a", rho, delta),
+                        ("s", uu - rho * tan_half, 0.0)]
+                segs = [g for g in segs if (g[1] if g[0] == "s" else g[1] * g[2]) > 1e-9]
+                px, py, pt, pds = _sampled(segs, float(THETA[k]), turn)
+                prims.append(Primitive(k2, int(A[i]), int(B[i]), px, py, pt, pds))
+        out.append(prims)
+    return out
+
+
+@dataclass
+class HeadingLattice:
+    """Scored state lattice of one map, wind and margin (shared, read-only)."""
+
+    x0: float
+    y0: float
+    h: float
+    nx: int
+    ny: int
+    src: NDArray[np.int64]
+    dst: NDArray[np.int64]
+    time_s: Array
+    outage_s: Array
+    node_free: NDArray[np.bool_]
+    node_covered: NDArray[np.bool_]
+
+    @property
+    def n_states(self) -> int:
+        return self.nx * self.ny * NK
+
+    def node(self, x_m: float, y_m: float) -> int:
+        i = int(np.clip(round((x_m - self.x0) / self.h), 0, self.nx - 1))
+        j = int(np.clip(round((y_m - self.y0) / self.h), 0, self.ny - 1))
+        return j * self.nx + i
+
+    def node_xy(self, node: NDArray[np.int64] | int) -> tuple[Array, Array]:
+        n = np.asarray(node)
+        return self.x0 + (n % self.nx) * self.h, self.y0 + (n // self.nx) * self.h
+
+    def matrix(self, w_time: float, w_outage: float, reverse: bool = False) -> csr_matrix:
+        cost = w_time * self.time_s + w_outage * self.outage_s + 1e-9
+        n = self.n_states
+        a, b = (self.dst, self.src) if reverse else (self.src, self.dst)
+        return csr_matrix((cost, (a, b)), shape=(n, n))
+
+    def start_state(self, x_m: float, y_m: float, track_rad: float) -> int:
+        """The free node nearest the point, with the lattice direction nearest the track."""
+        gx, gy = self.node_xy(np.arange(self.nx * self.ny))
+        d = np.hypot(gx - x_m, gy - y_m)
+        d[~self.node_free] = np.inf
+        k = int(np.argmin(np.abs((THETA - track_rad + math.pi) % (2 * math.pi) - math.pi)))
+        return int(np.argmin(d)) * NK + k
+
+    def goal_states(self, x_m: float, y_m: float, radius_m: float) -> NDArray[np.int64]:
+        """Every direction at the free nodes within ``radius_m`` (at least the nearest node)."""
+        gx, gy = self.node_xy(np.arange(self.nx * self.ny))
+        d = np.hypot(gx - x_m, gy - y_m)
+        d[~self.node_free] = np.inf
+        nodes = np.flatnonzero(d <= radius_m)
+        if nodes.size == 0:
+            nodes = np.array([int(np.argmin(d))])
+        return (nodes[:, None] * NK + np.arange(NK)[None, :]).ravel()
+
+
+HEADING_LATTICES: LruCache[HeadingLattice] = LruCache(4)
+
+
+def build_heading_lattice(request: MissionRequest, *, spacing_m: float = 10.0,
+                          margin_m: float = 4.0, bank_fraction: float | None = None
+                          ) -> HeadingLattice:
+    """The scored state lattice for this map, wind, clearance margin and turn bank (a fraction
+    of the bank limit, BANK_FRACTION by default; cached per process)."""
+    bank_fraction = BANK_FRACTION if bank_fraction is None else bank_fraction
+    m = request.map
+    w = request.wind.components_m_s
+    key = json.dumps([
+        m.bounds.model_dump(), [(z.x_m, z.y_m, z.radius_m) for z in m.no_fly_zones],
+        [(st.x_m, st.y_m, st.coverage_radius_m) for st in m.base_stations],
+        request.vehicle.model_dump(), spacing_m, margin_m, list(w), bank_fraction,
+        MAX_CELLS], sort_keys=True)
+    return HEADING_LATTICES.get(key, lambda: _score(request, spacing_m, margin_m, bank_fraction))
+
+
+def _score(request: MissionRequest, h: float, margin_m: float, bank_fraction: float
+           ) -> HeadingLattice:
+    b = request.map.bounds
+    veh = request.vehicle
+    wx, wy = request.wind.components_m_s
+    v = veh.airspeed_m_s
+    nx = math.floor((b.x_max_m - b.x_min_m) / h) + 1
+    ny = math.floor((b.y_max_m - b.y_min_m) / h) + 1
+    blocked, cov, rx0, ry0, rnx, rny = _rasters(request, veh.safety_radius_m + margin_m)
+    bank = bank_fraction * math.radians(veh.bank_limit_deg)
+    radii = ground_turn_radius(THETA, v, bank, wx, wy)
+    prims = primitives(h, radii)
+
+    def lookup(r: Array, px: Array, py: Array) -> Array:
+        i = np.clip(np.rint((px - rx0) / _RASTER_M).astype(int), 0, rnx - 1)
+        j = np.clip(np.rint((py - ry0) / _RASTER_M).astype(int), 0, rny - 1)
+        return np.asarray(r[j, i])
+
+    gi, gj = np.meshgrid(np.arange(nx), np.arange(ny))
+    ii, jj = gi.ravel(), gj.ravel()
+    node_x = np.asarray(b.x_min_m + ii * h, dtype=float)
+    node_y = np.asarray(b.y_min_m + jj * h, dtype=float)
+    node_free = lookup(blocked, node_x, node_y) < 0.5
+    node_cov = lookup(cov, node_x, node_y) > 0.5
+    srcs, dsts, times, outs = [], [], [], []
+    for k in range(NK):
+        for p in prims[k]:
+            i2, j2 = ii + p.di, jj + p.dj
+            ok = (i2 >= 0) & (i2 < nx) & (j2 >= 0) & (j2 < ny) & node_free
+            s = (jj * nx + ii)[ok]
+            px = node_x[ok][:, None] + p.px[None, :]
+            py = node_y[ok][:, None] + p.py[None, :]
+            inside = ((px >= b.x_min_m) & (px <= b.x_max_m) & (py >= b.y_min_m)
+                      & (py <= b.y_max_m)).all(axis=1)
+            free = inside & (lookup(blocked, px, py).max(axis=1) < 0.5)
+            dt = p.ds / ground_speed(p.theta, v, wx, wy)
+            out = (1.0 - lookup(cov, px[free], py[free])) @ dt
+            d = (j2 * nx + i2)[ok][free]
+            srcs.append(s[free] * NK + k)
+            dsts.append(d * NK + p.k_end)
+            times.append(np.full(int(free.sum()), float(dt.sum())))
+            outs.append(out)
+    lat = HeadingLattice(
+        x0=b.x_min_m, y0=b.y_min_m, h=h, nx=nx, ny=ny,
+        src=np.concatenate(srcs), dst=np.concatenate(dsts),
+        time_s=np.concatenate(times), outage_s=np.concatenate(outs),
+        node_free=node_free, node_covered=node_cov)
+    for arr in (lat.src, lat.dst, lat.time_s, lat.outage_s, lat.node_free, lat.node_covered):
+        arr.setflags(write=False)
+    return lat
+
+
+class HeadingField:
+    """V(x, y, θ): the flyable cost-to-go to the target for one request's weights and wind."""
+
+    def __init__(self, request: MissionRequest, weights: ObjectiveWeights, *,
+                 spacing_m: float = 10.0, margin_m: float = 4.0) -> None:
+        self.request = request
+        self.weights = weights
+        lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m)
+        self.lattice = lat
+        t = request.target
+        goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)
+        dist, self._next, _src = dijkstra(
+            lat.matrix(weights.w_target, weights.w_connectivity, True), indices=goals,
+            min_only=True, return_predecessors=True)
+        v = dist.reshape(lat.ny, lat.nx, NK)
+        self.reachable = bool(np.isfinite(v).any())
+        if not self.reachable:
+            raise GuidanceInfeasible("target: no flyable route reaches the target")
+        self.loop_cost = (weights.w_target + weights.w_connectivity) * 2 * (
+            2 * math.pi * request.vehicle.turn_radius_m / request.vehicle.airspeed_m_s)
+        cap = EXCESS_CAP * self.loop_cost
+        step = lat.h / request.vehicle.airspeed_m_s * 3.0 * (weights.w_target
+                                                             + weights.w_connectivity)
+        value = _uniform(_capped(v, cap, step))
+        self.value = value.astype(np.float32)
+        """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x)."""
+        self.excess = (value - value.min(axis=2, keepdims=True)).astype(np.float32)
+        """H(x, y, θ) = V(x, y, θ) − min_θ' V(x, y, θ'): what the track direction adds (≤ the
+        cap, as V is capped at the node's best plus the cap)."""
+
+    def route_xy(self) -> tuple[Array, Array]:
+        """The lattice route from the start state (nearest node and track) to the target: node
+        positions (empty arrays if the start state has no flyable way on)."""
+        lat = self.lattice
+        s = self.request.start
+        v = self.request.vehicle.airspeed_m_s
+        wx, wy = self.request.wind.components_m_s
+        psi = math.radians(s.heading_deg)
+        n = lat.start_state(s.x_m, s.y_m, math.atan2(v * math.sin(psi) + wy,
+                                                     v * math.cos(psi) + wx))
+        nodes: list[int] = []
+        while n >= 0 and len(nodes) <= lat.n_states:
+            nodes.append(n)
+            n = int(self._next[n])
+        if len(nodes) < 2:
+            return np.zeros(0), np.zeros(0)
+        return lat.node_xy(np.asarray(nodes) // NK)
+
+    def patch(self, cx: float, cy: float, half: int, step: int, excess: bool = False
+              ) -> tuple[float, float, Array]:
+        """Values on a (2·half+1)² × UNIFORM_HEADINGS sub-lattice of stride ``step`` around
+        (cx, cy): rows y, columns x, then direction. Nodes beyond the map take the nearest map
+        node's values plus twice the flight cost of the distance to it."""
+        lat = self.lattice
+        i0 = round((cx - lat.x0) / lat.h) - half * step
+        j0 = round((cy - lat.y0) / lat.h) - half * step
+        ii = i0 + step * np.arange(2 * half + 1)
+        jj = j0 + step * np.arange(2 * half + 1)
+        ic, jc = np.clip(ii, 0, lat.nx - 1), np.clip(jj, 0, lat.ny - 1)
+        if excess:
+            return lat.x0 + i0 * lat.h, lat.y0 + j0 * lat.h, self.excess[np.ix_(jc, ic)]
+        vals = self.value[np.ix_(jc, ic)]
+        beyond = lat.h * np.hypot((ii - ic)[None, :], (jj - jc)[:, None])
+        vals = vals + (beyond * self.weights.w_target / self.request.vehicle.airspeed_m_s
+                       * 2.0)[:, :, None]
+        return lat.x0 + i0 * lat.h, lat.y0 + j0 * lat.h, vals
+
+    def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
+        """V at the nearest node and uniform direction (diagnostics and tests)."""
+        lat = self.lattice
+        n = lat.node(x_m, y_m)
+        u = round(track_rad / (2 * math.pi / UNIFORM_HEADINGS)) % UNIFORM_HEADINGS
+        return float(self.value[n // lat.nx, n % lat.nx, u])
+
+
+def _capped(v: Array, cap: float, step_cost: float) -> Array:
+    """Finite values: a direction with no flyable way on costs the node's best plus ``cap``
+    (and at most that); nodes with no flyable state rise into the zones from their neighbours."""
+    from planners.guidance import _fill_blocked
+
+    best = _fill_blocked(v.min(axis=2), step_cost)
+    return np.asarray(np.minimum(v, best[:, :, None] + cap))
+
+
+def _uniform(v: Array) -> Array:
+    """Resample the lattice's 16 non-uniform directions to UNIFORM_HEADINGS uniform ones
+    (periodic linear interpolation)."""
+    th = np.mod(THETA, 2 * math.pi)
+    order = np.argsort(th)
+    th, vv = th[order], v[:, :, order]
+    th = np.concatenate([th[-1:] - 2 * math.pi, th, th[:1] + 2 * math.pi])
+    vv = np.concatenate([vv[:, :, -1:], vv, vv[:, :, :1]], axis=2)
+    u = np.arange(UNIFORM_HEADINGS) * 2 * math.pi / UNIFORM_HEADINGS
+    k = np.searchsorted(th, u, side="right") - 1
+    f = (u - th[k]) / (th[k + 1] - th[k])
+    return np.asarray(vv[:, :, k] * (1 - f) + vv[:, :, k + 1] * f)
+
+
+def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m: float = 10.0,
+                     margin_m: float = 2.0) -> Envelope:
+    """The flyable trade-off from the start state (position and track): for each weight, the
+    optimal lattice path's (flight, disconnection) time, and their lower convex hull. Turns at
+    the full bank limit (a physical limit, not the guidance's 80 %)."""
+    lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m,
+                                bank_fraction=1.0)
+    s = request.start
+    v = request.vehicle.airspeed_m_s
+    wx, wy = request.wind.components_m_s
+    psi = math.radians(s.heading_deg)
+    start = lat.start_state(s.x_m, s.y_m, math.atan2(v * math.sin(psi) + wy,
+                                                     v * math.cos(psi) + wx))
+    t = request.target
+    goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)
+    goal_set = np.zeros(lat.n_states, dtype=bool)
+    goal_set[goals] = True
+    sx, sy = lat.node_xy(start // NK)
+    extra = math.hypot(float(sx) - s.x_m, float(sy) - s.y_m) / v
+    pts: list[EnvelopePoint] = []
+    seen: set[tuple[int, ...]] = set()
+    ws = 1.0 - np.geomspace(1e-3, 1.0, n_weights)[::-1] + 1e-3
+    keys = lat.src * lat.n_states + lat.dst
+    order = np.argsort(keys)
+    # the start's own direction first; if the lattice cannot leave it (a zone just ahead that
+    # only a turn begun at once clears), the nearest directions that can
+    k0 = start % NK
+    node0 = start - k0
+    reach = lat.matrix(1.0, 0.0)
+    for dk in (0, 1, -1, 2, -2):
+        start = node0 + (k0 + dk) % NK
+        if np.isfinite(dijkstra(reach, indices=start)[goals]).any():
+            break
+    else:
+        raise GuidanceInfeasible("target: no flyable route from the start state")
+    for w in np.clip(np.concatenate([[1.0], ws, [0.0]]), 0.0, 1.0):
+        dist, pred = dijkstra(lat.matrix(float(w), 1.0 - float(w) + 1e-4), indices=start,
+                              return_predecessors=True)
+        cand = np.flatnonzero(goal_set & np.isfinite(dist))
+        end = int(cand[np.argmin(dist[cand])])
+        nodes = [end]
+        while nodes[-1] != start:
+            nodes.append(int(pred[nodes[-1]]))
+        nodes = nodes[::-1]
+        key = tuple(nodes)
+        if key in seen:
+            continue
+        seen.add(key)
+        a = np.asarray(nodes[:-1], dtype=np.int64)
+        bb = np.asarray(nodes[1:], dtype=np.int64)
+        k = order[np.searchsorted(keys, a * lat.n_states + bb, sorter=order)]
+        pts.append(EnvelopePoint(float(w), float(lat.time_s[k].sum()) + extra,
+                                 float(lat.outage_s[k].sum()), float("nan")))
+    hull_t, hull_d = _lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
+    return Envelope(pts, hull_t, hull_d)
+
+
+__all__ = [
+    "HeadingField",
+    "HeadingLattice",
+    "build_heading_lattice",
+    "flyable_envelope",
+    "ground_turn_radius",
+    "primitives",
+]

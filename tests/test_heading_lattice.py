@@ -1,0 +1,135 @@
+"""planners.heading_lattice: flyable primitives, the heading-aware cost-to-go, the flyable
+envelope (issue 4 §2)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse.csgraph import dijkstra
+
+from planners.guidance import lower_envelope
+from planners.heading_lattice import (
+    BANK_FRACTION,
+    DIRS,
+    EXCESS_CAP,
+    NK,
+    THETA,
+    HeadingField,
+    build_heading_lattice,
+    flyable_envelope,
+    ground_turn_radius,
+    primitives,
+)
+from schemas.mission import Bounds, ObjectiveWeights, WindSpec
+from simulator.lateral import G, LateralParams, LateralState, derivative
+from tests.test_guidance import small
+
+V = 23.15
+
+
+@given(wind=st.floats(0.0, 10.0), towards=st.floats(0.0, 360.0))
+@settings(max_examples=30, deadline=None)
+def test_ground_turn_radius_is_the_tightest_curvature_the_simulator_flies(wind, towards):
+    """Around a full coordinated turn at the guidance bank, the ground-track radius at each
+    track direction (from the simulator's kinematics) is never below R_g of that direction,
+    and equals it within 1 % (the formula is exact for the steady turn)."""
+    bank = BANK_FRACTION * math.radians(30.0)
+    wx = wind * math.cos(math.radians(towards))
+    wy = wind * math.sin(math.radians(towards))
+    p = LateralParams()
+    for psi in np.linspace(0.0, 2 * math.pi, 73):
+        dx, dy, dpsi, _ = derivative(LateralState(0.0, 0.0, float(psi), bank), bank, p, wx, wy)
+        ax, ay = -V * math.sin(psi) * dpsi, V * math.cos(psi) * dpsi
+        radius = (dx**2 + dy**2) ** 1.5 / abs(dx * ay - dy * ax)
+        track = math.atan2(dy, dx)
+        formula = float(ground_turn_radius(np.array(track), V, bank, wx, wy))
+        assert radius == pytest.approx(formula, rel=1e-6)
+    assert float(ground_turn_radius(np.array(0.0), V, bank, 0.0, 0.0)) == pytest.approx(
+        V**2 / (G * math.tan(bank)))
+
+
+@pytest.mark.parametrize("wind", [(0.0, 0.0), (5.0, 8.66)])
+def test_primitives_end_on_the_lattice_with_their_direction_and_respect_the_radius(wind):
+    h = 10.0
+    bank = BANK_FRACTION * math.radians(30.0)
+    radii = ground_turn_radius(THETA, V, bank, *wind)
+    prims = primitives(h, radii)
+    for k in range(NK):
+        assert 3 <= len(prims[k]) <= 5  # straight, one or two shapes each side
+        for p in prims[k]:
+            end_x = p.px[-1] + 0.5 * p.ds[-1] * math.cos(p.theta[-1])
+            end_y = p.py[-1] + 0.5 * p.ds[-1] * math.sin(p.theta[-1])
+            assert end_x == pytest.approx(p.di * h, abs=0.05)
+            assert end_y == pytest.approx(p.dj * h, abs=0.05)
+            turn = (THETA[p.k_end] - THETA[k] + math.pi) % (2 * math.pi) - math.pi
+            swept = float(np.sum(np.diff(p.theta)))
+            assert swept == pytest.approx(turn, abs=math.radians(3.0))
+            # curvature between samples never tighter than the larger end radius
+            need = max(radii[k], radii[p.k_end])
+            curv = np.abs(np.diff(p.theta)) / (0.5 * (p.ds[1:] + p.ds[:-1]))
+            assert curv.max(initial=0.0) <= 1.0 / need * 1.01
+    assert DIRS[0] == (1, 0)
+
+
+def test_the_cost_to_go_prices_the_turn_a_point_mass_would_not():
+    """Empty map, time only: facing the target the lattice's cost-to-go is the straight flight
+    to the arrival circle; facing away it adds at least the time of a half turn at the
+    guidance's radius. The field handed to the NLP caps that excess."""
+    req = small(start=(50.0, 200.0), target=(350.0, 200.0))
+    w = ObjectiveWeights(w_target=1.0, w_connectivity=0.0)
+    lat = build_heading_lattice(req)
+    r_arr = req.planner.arrival_radius_m
+    goals = lat.goal_states(350.0, 200.0, r_arr)
+    raw = dijkstra(lat.matrix(1.0, 0.0, True), indices=goals, min_only=True)
+    node = lat.node(100.0, 200.0)
+    toward, away = raw[node * NK + 0], raw[node * NK + DIRS.index((-1, 0))]
+    assert toward == pytest.approx((250.0 - r_arr) / V, rel=0.03)
+    R = float(ground_turn_radius(np.array(0.0), V, BANK_FRACTION * math.radians(30), 0, 0))
+    assert away - toward >= 0.8 * math.pi * R / V
+    f = HeadingField(req, w)
+    cap = EXCESS_CAP * f.loop_cost
+    assert f.value_at(100.0, 200.0, 0.0) == pytest.approx(toward, rel=1e-5)
+    assert f.value_at(100.0, 200.0, math.pi) == pytest.approx(
+        min(away, float(f.value[node // lat.nx, node % lat.nx].min()) + cap), rel=1e-5)
+    assert float(f.excess.max()) <= cap + 1e-4
+
+
+def test_flyable_envelope_is_not_below_the_heading_free_one_when_the_start_faces_away():
+    """Starting with the target behind: the flyable shortest flight pays the turn, the
+    heading-free lattice does not."""
+    req = small(start=(400.0, 400.0), target=(250.0, 400.0))  # start heading 0°: away
+    req.map.bounds = Bounds(x_min_m=0, x_max_m=800, y_min_m=0, y_max_m=800)
+    fly = flyable_envelope(req)
+    free = lower_envelope(req)
+    R = float(ground_turn_radius(np.array(0.0), V, BANK_FRACTION * math.radians(30), 0, 0))
+    assert fly.shortest_flight_s >= free.shortest_flight_s + 0.8 * math.pi * R / V - 1.0
+
+
+def test_windy_turns_are_wider_downwind():
+    req = small().model_copy(update={"wind": WindSpec(speed_m_s=10.0, towards_deg=0.0)})
+    bank = BANK_FRACTION * math.radians(30.0)
+    r = ground_turn_radius(np.array([0.0, math.pi]), V, bank, *req.wind.components_m_s)
+    assert r[0] > 3.5 * r[1]  # (V + W)² / (V − W)² ≈ 6.3
+
+
+def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight_through():
+    """Seed 15, 10 m/s at 60°, Step 1: with the point-mass cost-to-go and the local heading
+    term the planner looped mid-route (85–228 s of flight where the flyable envelope's shortest
+    path is ~39 s); pricing the heading with the lattice's excess it arrives without a loop."""
+    from planners.scenarios import default_mission
+    from planners.trajectory.offline import fly_offline
+    from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
+
+    req = _with(default_mission(15), weights=STEPS[0], wind=PAPER_WIND, preset="skytether")
+    run = fly_offline(req)
+    m = run.metrics
+    shortest = flyable_envelope(req, n_weights=3).shortest_flight_s
+    assert m.reached and m.nfz_incursions == 0
+    assert m.flight_time_s < 1.3 * shortest
+    # no loop: the heading never turns through more than a half turn in total beyond the route's
+    turned = float(np.abs(np.diff(np.unwrap(run.psi))).sum())
+    assert turned < 2.5 * math.pi
