@@ -250,40 +250,49 @@ def _score(request: MissionRequest, h: float, margin_m: float, bank_fraction: fl
     v = veh.airspeed_m_s
     nx = math.floor((b.x_max_m - b.x_min_m) / h) + 1
     ny = math.floor((b.y_max_m - b.y_min_m) / h) + 1
-    blocked, cov, rx0, ry0, rnx, rny = _rasters(request, veh.safety_radius_m + margin_m)
+    blocked, cov, _rx0, _ry0, _rnx, _rny = _rasters(request, veh.safety_radius_m + margin_m)
     bank = bank_fraction * math.radians(veh.bank_limit_deg)
     radii = ground_turn_radius(THETA, v, bank, wx, wy)
     prims = primitives(h, radii)
 
-    def lookup(r: Array, px: Array, py: Array) -> Array:
-        i = np.clip(np.rint((px - rx0) / _RASTER_M).astype(int), 0, rnx - 1)
-        j = np.clip(np.rint((py - ry0) / _RASTER_M).astype(int), 0, rny - 1)
-        return np.asarray(r[j, i])
+    # each primitive sample is a fixed raster offset from its start node (nodes lie on the
+    # raster: h is a multiple of RASTER_M), so a primitive is scored for every node at once by
+    # strided views of rasters padded with "blocked, no coverage" beyond the area (eq. 49)
+    ratio = round(h / _RASTER_M)
+    if abs(ratio * _RASTER_M - h) > 1e-9:
+        raise ValueError(f"spacing_m: must be a multiple of {_RASTER_M:g} m")
+    offs = [(np.rint(p.px / _RASTER_M).astype(int), np.rint(p.py / _RASTER_M).astype(int))
+            for ps in prims for p in ps]
+    pad = max(int(np.abs(np.concatenate([o for pair in offs for o in pair])).max()), 1) + 1
+    blocked_p = np.pad(blocked, pad, constant_values=1.0)
+    cov_p = np.pad(cov, pad, constant_values=0.0)
 
+    def view(r: Array, a: int, c: int) -> Array:
+        """r at (node + raster offset (a, c)) for every node: rows y, columns x."""
+        return r[pad + c: pad + c + ratio * (ny - 1) + 1: ratio,
+                 pad + a: pad + a + ratio * (nx - 1) + 1: ratio]
+
+    node_free = (view(blocked_p, 0, 0) < 0.5).ravel()
+    node_cov = (view(cov_p, 0, 0) > 0.5).ravel()
     gi, gj = np.meshgrid(np.arange(nx), np.arange(ny))
     ii, jj = gi.ravel(), gj.ravel()
-    node_x = np.asarray(b.x_min_m + ii * h, dtype=float)
-    node_y = np.asarray(b.y_min_m + jj * h, dtype=float)
-    node_free = lookup(blocked, node_x, node_y) < 0.5
-    node_cov = lookup(cov, node_x, node_y) > 0.5
     srcs, dsts, times, outs = [], [], [], []
     for k in range(NK):
         for p in prims[k]:
-            i2, j2 = ii + p.di, jj + p.dj
-            ok = (i2 >= 0) & (i2 < nx) & (j2 >= 0) & (j2 < ny) & node_free
-            s = (jj * nx + ii)[ok]
-            px = node_x[ok][:, None] + p.px[None, :]
-            py = node_y[ok][:, None] + p.py[None, :]
-            inside = ((px >= b.x_min_m) & (px <= b.x_max_m) & (py >= b.y_min_m)
-                      & (py <= b.y_max_m)).all(axis=1)
-            free = inside & (lookup(blocked, px, py).max(axis=1) < 0.5)
+            ox, oy = np.rint(p.px / _RASTER_M).astype(int), np.rint(p.py / _RASTER_M).astype(int)
             dt = p.ds / ground_speed(p.theta, v, wx, wy)
-            out = (1.0 - lookup(cov, px[free], py[free])) @ dt
-            d = (j2 * nx + i2)[ok][free]
-            srcs.append(s[free] * NK + k)
-            dsts.append(d * NK + p.k_end)
-            times.append(np.full(int(free.sum()), float(dt.sum())))
-            outs.append(out)
+            hit = np.zeros((ny, nx))
+            outage = np.zeros((ny, nx))
+            for a, c, d_t in zip(ox, oy, dt, strict=True):
+                np.maximum(hit, view(blocked_p, int(a), int(c)), out=hit)
+                outage += d_t * (1.0 - view(cov_p, int(a), int(c)))
+            i2, j2 = ii + p.di, jj + p.dj
+            ok = ((i2 >= 0) & (i2 < nx) & (j2 >= 0) & (j2 < ny) & node_free
+                  & (hit.ravel() < 0.5))
+            srcs.append((jj * nx + ii)[ok] * NK + k)
+            dsts.append((j2 * nx + i2)[ok] * NK + p.k_end)
+            times.append(np.full(int(ok.sum()), float(dt.sum())))
+            outs.append(outage.ravel()[ok])
     lat = HeadingLattice(
         x0=b.x_min_m, y0=b.y_min_m, h=h, nx=nx, ny=ny,
         src=np.concatenate(srcs), dst=np.concatenate(dsts),
@@ -298,16 +307,18 @@ class HeadingField:
     """V(x, y, θ): the flyable cost-to-go to the target for one request's weights and wind."""
 
     def __init__(self, request: MissionRequest, weights: ObjectiveWeights, *,
-                 spacing_m: float = 10.0, margin_m: float = 4.0) -> None:
+                 spacing_m: float = 10.0, margin_m: float = 4.0, keep_route: bool = False
+                 ) -> None:
         self.request = request
         self.weights = weights
         lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m)
         self.lattice = lat
         t = request.target
         goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)
-        dist, self._next, _src = dijkstra(
+        dist, nxt, _src = dijkstra(
             lat.matrix(weights.w_target, weights.w_connectivity, True), indices=goals,
             min_only=True, return_predecessors=True)
+        self._next = nxt if keep_route else None  # 0.65 MB a mission: only for plots
         v = dist.reshape(lat.ny, lat.nx, NK)
         self.reachable = bool(np.isfinite(v).any())
         if not self.reachable:
@@ -319,14 +330,15 @@ class HeadingField:
                                                              + weights.w_connectivity)
         value = _uniform(_capped(v, cap, step))
         self.value = value.astype(np.float32)
-        """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x)."""
-        self.excess = (value - value.min(axis=2, keepdims=True)).astype(np.float32)
-        """H(x, y, θ) = V(x, y, θ) − min_θ' V(x, y, θ'): what the track direction adds (≤ the
-        cap, as V is capped at the node's best plus the cap)."""
+        """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x); the
+        heading excess H = V − min_θ V (≤ the cap) is taken from it per patch."""
 
     def route_xy(self) -> tuple[Array, Array]:
         """The lattice route from the start state (nearest node and track) to the target: node
-        positions (empty arrays if the start state has no flyable way on)."""
+        positions (empty arrays if the start state has no flyable way on); needs
+        ``keep_route``."""
+        if self._next is None:
+            raise ValueError("HeadingField(keep_route=True) keeps the route")
         lat = self.lattice
         s = self.request.start
         v = self.request.vehicle.airspeed_m_s
@@ -353,9 +365,10 @@ class HeadingField:
         ii = i0 + step * np.arange(2 * half + 1)
         jj = j0 + step * np.arange(2 * half + 1)
         ic, jc = np.clip(ii, 0, lat.nx - 1), np.clip(jj, 0, lat.ny - 1)
-        if excess:
-            return lat.x0 + i0 * lat.h, lat.y0 + j0 * lat.h, self.excess[np.ix_(jc, ic)]
-        vals = self.value[np.ix_(jc, ic)]
+        vals = self.value[np.ix_(jc, ic)].astype(float)
+        if excess:  # H(x, y, θ) = V(x, y, θ) − min_θ' V(x, y, θ')
+            return lat.x0 + i0 * lat.h, lat.y0 + j0 * lat.h, vals - vals.min(axis=2,
+                                                                              keepdims=True)
         beyond = lat.h * np.hypot((ii - ic)[None, :], (jj - jc)[:, None])
         vals = vals + (beyond * self.weights.w_target / self.request.vehicle.airspeed_m_s
                        * 2.0)[:, :, None]

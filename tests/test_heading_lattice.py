@@ -95,7 +95,8 @@ def test_the_cost_to_go_prices_the_turn_a_point_mass_would_not():
     assert f.value_at(100.0, 200.0, 0.0) == pytest.approx(toward, rel=1e-5)
     assert f.value_at(100.0, 200.0, math.pi) == pytest.approx(
         min(away, float(f.value[node // lat.nx, node % lat.nx].min()) + cap), rel=1e-5)
-    assert float(f.excess.max()) <= cap + 1e-4
+    _ox, _oy, h = f.patch(100.0, 200.0, 5, 1, excess=True)
+    assert float(h.min()) == 0.0 and float(h.max()) <= cap + 1e-4
 
 
 def test_flyable_envelope_is_not_below_the_heading_free_one_when_the_start_faces_away():
@@ -133,3 +134,38 @@ def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight
     # no loop: the heading never turns through more than a half turn in total beyond the route's
     turned = float(np.abs(np.diff(np.unwrap(run.psi))).sum())
     assert turned < 2.5 * math.pi
+
+
+@given(zx=st.floats(80.0, 320.0), zy=st.floats(80.0, 320.0), zr=st.floats(10.0, 60.0),
+       wind=st.floats(0.0, 10.0), towards=st.floats(0.0, 360.0))
+@settings(max_examples=8, deadline=None)
+def test_no_lattice_edge_passes_through_an_inflated_zone_or_leaves_the_area(zx, zy, zr, wind,
+                                                                            towards):
+    """Every scored edge, rebuilt from its primitive, keeps its samples beyond r_zone + r_uav +
+    margin (to the 2 m raster's rounding) and inside the area; edges near the zone exist."""
+    req = small(zones=[(zx, zy, zr)]).model_copy(
+        update={"wind": WindSpec(speed_m_s=wind, towards_deg=towards)})
+    margin = 2.0
+    lat = build_heading_lattice(req, margin_m=margin, bank_fraction=1.0)
+    bank = math.radians(req.vehicle.bank_limit_deg)
+    prims = primitives(lat.h, ground_turn_radius(THETA, V, bank, *req.wind.components_m_s))
+    k = lat.src % NK
+    n0, n1 = lat.src // NK, lat.dst // NK
+    di = n1 % lat.nx - n0 % lat.nx
+    dj = n1 // lat.nx - n0 // lat.nx
+    x0, y0 = lat.node_xy(n0)
+    keep_out = zr + req.vehicle.safety_radius_m + margin - math.sqrt(2.0)
+    checked = 0
+    for kk in range(NK):
+        for p in prims[kk]:
+            sel = (k == kk) & (di == p.di) & (dj == p.dj) & (lat.dst % NK == p.k_end)
+            px = x0[sel][:, None] + p.px[None, :]
+            py = y0[sel][:, None] + p.py[None, :]
+            assert np.all(np.hypot(px - zx, py - zy) >= keep_out)
+            b = req.map.bounds
+            assert np.all((px >= b.x_min_m - 1) & (px <= b.x_max_m + 1)
+                          & (py >= b.y_min_m - 1) & (py <= b.y_max_m + 1))
+            checked += int(sel.sum())
+    assert checked == lat.src.size  # every edge is one of the primitives
+    near = np.hypot(x0 - zx, y0 - zy) < keep_out + 30.0
+    assert near.any()

@@ -65,6 +65,8 @@ DUBINS_EXTENT_TURNS = 5.0
 DUBINS_SMOOTH_M = 7.5
 ZONE_SLOTS = 8
 PATCH_SPACING_M = 20.0
+HEADING_PATCH_SPACING_M = 40.0
+"""Knot spacing of the heading field's patch (a multiple of the lattice spacing)."""
 COVERAGE_SOFTNESS_M = 5.0
 DISCRETISATION_MARGIN_M = 1.0
 """Added to r_area + r_uav at the nodes: covers the chord between nodes (< 0.5 m sagitta)."""
@@ -118,8 +120,13 @@ class SkytetherNlp:
         origin = ca.SX.sym("origin", 2)
         coef = ca.SX.sym("coef", P, P)  # rows y, columns x
         NU = UNIFORM_HEADINGS if HEADING_FIELD else 0
-        hcoef = [ca.SX.sym(f"hcoef{u}", P, P) for u in range(NU)]  # V(x, y, θ_u)
-        p = ca.vertcat(x0, wind, w, tgt, ca.vec(zones), origin, ca.vec(coef),
+        HS = HEADING_PATCH_SPACING_M
+        self.hhalf = math.ceil((self.reach_m + 2 * HS) / HS)
+        PH = 2 * self.hhalf + 1
+        self.PH = PH
+        horigin = ca.SX.sym("horigin", 2)
+        hcoef = [ca.SX.sym(f"hcoef{u}", PH, PH) for u in range(NU)]  # V or H at (x, y, θ_u)
+        p = ca.vertcat(x0, wind, w, tgt, ca.vec(zones), origin, ca.vec(coef), horigin,
                        *[ca.vec(c) for c in hcoef])
         self.NU = NU
         self.n_p = int(p.shape[0])
@@ -154,10 +161,10 @@ class SkytetherNlp:
 
         def value3(q: ca.SX) -> ca.SX:
             # V(x, y, θ): cubic B-splines in x, y and (periodic) in the ground track θ
-            tx = (q[0] - origin[0]) / PATCH_SPACING_M
-            ty = (q[1] - origin[1]) / PATCH_SPACING_M
-            bx = ca.vertcat(*[bspline3(tx - i) for i in range(P)])
-            by = ca.vertcat(*[bspline3(ty - j) for j in range(P)])
+            tx = (q[0] - horigin[0]) / HS
+            ty = (q[1] - horigin[1]) / HS
+            bx = ca.vertcat(*[bspline3(tx - i) for i in range(PH)])
+            by = ca.vertcat(*[bspline3(ty - j) for j in range(PH)])
             track = ca.atan2(v * ca.sin(q[2]) + wind[1], v * ca.cos(q[2]) + wind[0])
             tu = track / (2 * math.pi / NU)
             acc = ca.SX(0.0)
@@ -325,13 +332,15 @@ class SkytetherNlp:
 
     def parameters(self, x0: Array, wind: tuple[float, float], weights: tuple[float, float],
                    target: tuple[float, float], zones: Array, origin: tuple[float, float],
-                   coef: Array, hvals: Array | None = None) -> Array:
+                   coef: Array, hvals: Array | None = None,
+                   horigin: tuple[float, float] = (0.0, 0.0)) -> Array:
         zs = np.full((3, ZONE_SLOTS), 0.0)
         zs[0, :], zs[1, :] = FAR, FAR
         m = min(ZONE_SLOTS, zones.shape[1])
         zs[:, :m] = zones[:, :m]
         parts: list[Array] = [np.asarray(a, dtype=float).ravel() for a in (
-            x0, wind, weights, target, zs.ravel(order="F"), origin, coef.ravel(order="F"))]
+            x0, wind, weights, target, zs.ravel(order="F"), origin, coef.ravel(order="F"),
+            horigin)]
         if self.NU:
             assert hvals is not None and hvals.shape[2] == self.NU
             parts += [np.asarray(hvals[:, :, u], dtype=float).ravel(order="F")
@@ -443,8 +452,8 @@ def nlp_key(request: MissionRequest, max_iter: int) -> str:
         request.planner.model_dump(include={"horizon_steps", "step_s", "arrival_radius_m",
                                             "solve_budget_s"}),
         request.wind.speed_m_s, max_iter, SOLVER, ACCEPTABLE_ITER, HEADING_TERM,
-        HEADING_FIELD, APPROACH_TURNS, APPROACH_BLEND_TURNS, SIGHT_MARGIN_M, SIGHT_SOFTNESS_M,
-        INTERCEPT_ITER,
+        HEADING_FIELD, UNIFORM_HEADINGS, HEADING_PATCH_SPACING_M, APPROACH_TURNS,
+        APPROACH_BLEND_TURNS, SIGHT_MARGIN_M, SIGHT_SOFTNESS_M, INTERCEPT_ITER,
         INTERCEPT_DAMPING, BOX_UNTIL_ARRIVAL, DUBINS_CELL_M, DUBINS_EXTENT_TURNS, DUBINS_SMOOTH_M,
         ARRIVAL_MARGIN_M, ARRIVAL_SOFTNESS_M,
     ], sort_keys=True)
@@ -470,6 +479,7 @@ class SkytetherHorizon:
         self.dt = self.nlp.dt
         self.M = self.nlp.M
         self.stride = max(1, round(PATCH_SPACING_M / guidance.lattice.h))
+        self.hstride = max(1, round(HEADING_PATCH_SPACING_M / guidance.lattice.h))
         self._t0: float | None = None
         self._z: Array | None = None
         self._lam_g: Array | None = None
@@ -538,14 +548,14 @@ class SkytetherHorizon:
             guess = nlp.pack(st, np.zeros(self.M), u_prev)
         ox, oy, vals = self.guidance.patch(float(x0[0]), float(x0[1]), nlp.half, self.stride)
         hvals = None
+        hox = hoy = 0.0
         if self.field is not None and nlp.NU:
-            hox, hoy, hvals = self.field.patch(float(x0[0]), float(x0[1]), nlp.half,
-                                               self.stride, excess=HEADING_FIELD == "excess")
-            assert abs(hox - ox) < 1e-9 and abs(hoy - oy) < 1e-9  # one lattice, one origin
+            hox, hoy, hvals = self.field.patch(float(x0[0]), float(x0[1]), nlp.hhalf,
+                                               self.hstride, excess=HEADING_FIELD == "excess")
         p = nlp.parameters(
             x0, self.request.wind.components_m_s, self.weights,
             (self.request.target.x_m, self.request.target.y_m),
-            self.zone_slots(float(x0[0]), float(x0[1])), (ox, oy), vals, hvals,
+            self.zone_slots(float(x0[0]), float(x0[1])), (ox, oy), vals, hvals, (hox, hoy),
         )
         cold = self.failures > 0
         res, z, lg, lx = nlp.solve(p, u_prev, guess, None if cold else lam_g,
