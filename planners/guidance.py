@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,6 +76,12 @@ class Lattice:
     outage_s: Array
     node_free: NDArray[np.bool_]
     node_covered: NDArray[np.bool_]
+    per_node: ClassVar[int] = 1
+    """Graph states per lattice node (the heading lattice has one per track direction)."""
+
+    @property
+    def n_states(self) -> int:
+        return self.nx * self.ny * self.per_node
 
     def index(self, x_m: float, y_m: float) -> int:
         i = int(np.clip(round((x_m - self.x0) / self.h), 0, self.nx - 1))
@@ -94,7 +101,7 @@ class Lattice:
 
     def matrix(self, w_time: float, w_outage: float, reverse: bool = False) -> csr_matrix:
         cost = w_time * self.time_s + w_outage * self.outage_s + 1e-9
-        n = self.nx * self.ny
+        n = self.n_states
         a, b = (self.dst, self.src) if reverse else (self.src, self.dst)
         return csr_matrix((cost, (a, b)), shape=(n, n))
 

@@ -24,10 +24,10 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from planners.cache import LruCache
@@ -37,6 +37,7 @@ from planners.guidance import (
     Envelope,
     EnvelopePoint,
     GuidanceInfeasible,
+    Lattice,
     _lower_hull,
     _rasters,
     ground_speed,
@@ -170,43 +171,15 @@ def primitives(h: float, radius: float | Array) -> list[list[Primitive]]:
 
 
 @dataclass
-class HeadingLattice:
-    """Scored state lattice of one map, wind and margin (shared, read-only)."""
+class HeadingLattice(Lattice):
+    """Scored state lattice of one map, wind and margin (shared, read-only): state
+    node · NK + k, edges the motion primitives."""
 
-    x0: float
-    y0: float
-    h: float
-    nx: int
-    ny: int
-    src: NDArray[np.int64]
-    dst: NDArray[np.int64]
-    time_s: Array
-    outage_s: Array
-    node_free: NDArray[np.bool_]
-    node_covered: NDArray[np.bool_]
-
-    @property
-    def n_states(self) -> int:
-        return self.nx * self.ny * NK
-
-    def node(self, x_m: float, y_m: float) -> int:
-        i = int(np.clip(round((x_m - self.x0) / self.h), 0, self.nx - 1))
-        j = int(np.clip(round((y_m - self.y0) / self.h), 0, self.ny - 1))
-        return j * self.nx + i
-
-    def node_xy(self, node: NDArray[np.int64] | int) -> tuple[Array, Array]:
-        n = np.asarray(node)
-        return self.x0 + (n % self.nx) * self.h, self.y0 + (n // self.nx) * self.h
-
-    def matrix(self, w_time: float, w_outage: float, reverse: bool = False) -> csr_matrix:
-        cost = w_time * self.time_s + w_outage * self.outage_s + 1e-9
-        n = self.n_states
-        a, b = (self.dst, self.src) if reverse else (self.src, self.dst)
-        return csr_matrix((cost, (a, b)), shape=(n, n))
+    per_node: ClassVar[int] = NK
 
     def start_state(self, x_m: float, y_m: float, track_rad: float) -> int:
         """The free node nearest the point, with the lattice direction nearest the track."""
-        gx, gy = self.node_xy(np.arange(self.nx * self.ny))
+        gx, gy = self.xy(np.arange(self.nx * self.ny))
         d = np.hypot(gx - x_m, gy - y_m)
         d[~self.node_free] = np.inf
         k = int(np.argmin(np.abs((THETA - track_rad + math.pi) % (2 * math.pi) - math.pi)))
@@ -214,7 +187,7 @@ class HeadingLattice:
 
     def goal_states(self, x_m: float, y_m: float, radius_m: float) -> NDArray[np.int64]:
         """Every direction at the free nodes within ``radius_m`` (at least the nearest node)."""
-        gx, gy = self.node_xy(np.arange(self.nx * self.ny))
+        gx, gy = self.xy(np.arange(self.nx * self.ny))
         d = np.hypot(gx - x_m, gy - y_m)
         d[~self.node_free] = np.inf
         nodes = np.flatnonzero(d <= radius_m)
@@ -352,7 +325,7 @@ class HeadingField:
             n = int(self._next[n])
         if len(nodes) < 2:
             return np.zeros(0), np.zeros(0)
-        return lat.node_xy(np.asarray(nodes) // NK)
+        return lat.xy(np.asarray(nodes) // NK)
 
     def patch(self, cx: float, cy: float, half: int, step: int, excess: bool = False
               ) -> tuple[float, float, Array]:
@@ -377,7 +350,7 @@ class HeadingField:
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
         """V at the nearest node and uniform direction (diagnostics and tests)."""
         lat = self.lattice
-        n = lat.node(x_m, y_m)
+        n = lat.index(x_m, y_m)
         u = round(track_rad / (2 * math.pi / UNIFORM_HEADINGS)) % UNIFORM_HEADINGS
         return float(self.value[n // lat.nx, n % lat.nx, u])
 
@@ -422,7 +395,7 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
     goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)
     goal_set = np.zeros(lat.n_states, dtype=bool)
     goal_set[goals] = True
-    sx, sy = lat.node_xy(start // NK)
+    sx, sy = lat.xy(start // NK)
     extra = math.hypot(float(sx) - s.x_m, float(sy) - s.y_m) / v
     pts: list[EnvelopePoint] = []
     seen: set[tuple[int, ...]] = set()

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
@@ -85,7 +85,7 @@ def test_the_cost_to_go_prices_the_turn_a_point_mass_would_not():
     r_arr = req.planner.arrival_radius_m
     goals = lat.goal_states(350.0, 200.0, r_arr)
     raw = dijkstra(lat.matrix(1.0, 0.0, True), indices=goals, min_only=True)
-    node = lat.node(100.0, 200.0)
+    node = lat.index(100.0, 200.0)
     toward, away = raw[node * NK + 0], raw[node * NK + DIRS.index((-1, 0))]
     assert toward == pytest.approx((250.0 - r_arr) / V, rel=0.03)
     R = float(ground_turn_radius(np.array(0.0), V, BANK_FRACTION * math.radians(30), 0, 0))
@@ -143,6 +143,9 @@ def test_no_lattice_edge_passes_through_an_inflated_zone_or_leaves_the_area(zx, 
                                                                             towards):
     """Every scored edge, rebuilt from its primitive, keeps its samples beyond r_zone + r_uav +
     margin (to the 2 m raster's rounding) and inside the area; edges near the zone exist."""
+    # the request refuses zones near the start (50, 200) or the target (350, 200)
+    assume(min(math.hypot(zx - 50.0, zy - 200.0), math.hypot(zx - 350.0, zy - 200.0))
+           > zr + 40.0)
     req = small(zones=[(zx, zy, zr)]).model_copy(
         update={"wind": WindSpec(speed_m_s=wind, towards_deg=towards)})
     margin = 2.0
@@ -153,7 +156,7 @@ def test_no_lattice_edge_passes_through_an_inflated_zone_or_leaves_the_area(zx, 
     n0, n1 = lat.src // NK, lat.dst // NK
     di = n1 % lat.nx - n0 % lat.nx
     dj = n1 // lat.nx - n0 // lat.nx
-    x0, y0 = lat.node_xy(n0)
+    x0, y0 = lat.xy(n0)
     keep_out = zr + req.vehicle.safety_radius_m + margin - math.sqrt(2.0)
     checked = 0
     for kk in range(NK):
