@@ -1,10 +1,11 @@
 """A flyable guidance lattice: position × track direction with turn-radius primitives (issue 4 §2).
 
 States are (node, k): a point of the square lattice (``spacing_m``) and one of the 16 track
-directions θ_k of the lattice moves (0°, 26.6°, 45°, …). From each state three motion
-primitives leave: straight along θ_k to the next lattice point, and a turn to θ_{k±1} made of a
-straight segment and a circular arc that ends on a lattice point with the new direction. The
-arc's ground radius is at least the wind-corrected turn radius over the headings it sweeps,
+directions θ_k of the lattice moves (0°, 26.6°, 45°, …). From each state up to five motion
+primitives leave: straight along θ_k to the next lattice point, and turns to θ_{k±1} (the
+tightest corner and the earliest turn), each a straight segment and a circular arc that ends on
+a lattice point with the new direction. The arc's ground radius is at least the wind-corrected
+turn radius over the headings it sweeps,
 
     R_g(θ) = v_g(θ)² / (g · tan φ_guide · cos c(θ)),   sin c = W sin(θ − ω) / v,
 
@@ -16,13 +17,14 @@ wind-corrected ground speed + W_o2 · time outside coverage, integrated along th
 
 Dijkstra from every state within the arrival radius of the target gives V(x, y, θ), the
 cost-to-go of a flyable path (the horizon NLP's terminal cost); a weight sweep from the start
-state gives the flyable lower envelope of the trade-off (docs/formulation.md, guidance §2).
+state gives the flyable lower envelope of the trade-off (docs/formulation.md, planner §3).
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -61,7 +63,7 @@ EXCESS_CAP = 0.25
 """V(x, y, θ) is capped at the node's best direction plus this fraction of the cost of two full
 turns (W_o1 + W_o2)·2·2πR/v: a direction the lattice cannot continue from (its primitives are
 50–70 m long) is usually still flyable by a sharper turn, and uncapped (a full loop) the field
-was too rough for the NLP (docs/formulation.md, guidance §3)."""
+was too rough for the NLP (docs/formulation.md, planner §2)."""
 UNIFORM_HEADINGS = 16
 """V is resampled to this many uniform track directions for the NLP's periodic spline."""
 
@@ -121,11 +123,10 @@ def _sampled(segments: list[tuple[str, float, float]], theta0: float, turn: int
     return np.array(px), np.array(py), np.array(pt), np.array(ds)
 
 
-def primitives(h: float, radius: float | Array) -> list[list[Primitive]]:
+def primitives(h: float, radius: float | Callable[[Array], Array]) -> list[list[Primitive]]:
     """For each direction k: straight, and turns to k+1 and k−1 (the tightest corner and the
-    earliest turn) whose arc radius is at least ``radius`` (a scalar, or R_g at each direction:
-    the larger of the two ends' is required)."""
-    radii = np.broadcast_to(np.asarray(radius, dtype=float), (NK,))
+    earliest turn) whose arc radius is at least ``radius``: a scalar, or R(θ) of the track
+    direction, whose largest value over the directions the arc sweeps is required."""
     out: list[list[Primitive]] = []
     cells = np.arange(-MAX_CELLS, MAX_CELLS + 1)
     A, B = np.meshgrid(cells, cells, indexing="ij")
@@ -138,8 +139,11 @@ def primitives(h: float, radius: float | Array) -> list[list[Primitive]]:
         for turn in (1, -1):
             k2 = (k + turn) % NK
             delta = abs((THETA[k2] - THETA[k] + math.pi) % (2 * math.pi) - math.pi)
-            mid = 0.5 * (radii[k] + radii[k2])
-            need_r = max(radii[k], radii[k2], mid)
+            if callable(radius):
+                swept = THETA[k] + turn * np.linspace(0.0, delta, 9)
+                need_r = float(np.max(radius(swept)))
+            else:
+                need_r = float(radius)
             eb = np.array([math.cos(THETA[k2]), math.sin(THETA[k2])])
             # end point d = t·e_a + u·e_b: t along the old direction to the corner, u after it
             det = ea[0] * eb[1] - ea[1] * eb[0]
@@ -225,8 +229,7 @@ def _score(request: MissionRequest, h: float, margin_m: float, bank_fraction: fl
     ny = math.floor((b.y_max_m - b.y_min_m) / h) + 1
     blocked, cov, _rx0, _ry0, _rnx, _rny = _rasters(request, veh.safety_radius_m + margin_m)
     bank = bank_fraction * math.radians(veh.bank_limit_deg)
-    radii = ground_turn_radius(THETA, v, bank, wx, wy)
-    prims = primitives(h, radii)
+    prims = primitives(h, lambda th: ground_turn_radius(th, v, bank, wx, wy))
 
     # each primitive sample is a fixed raster offset from its start node (nodes lie on the
     # raster: h is a multiple of RASTER_M), so a primitive is scored for every node at once by

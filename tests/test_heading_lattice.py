@@ -52,12 +52,15 @@ def test_ground_turn_radius_is_the_tightest_curvature_the_simulator_flies(wind, 
         V**2 / (G * math.tan(bank)))
 
 
-@pytest.mark.parametrize("wind", [(0.0, 0.0), (5.0, 8.66)])
+@pytest.mark.parametrize("wind", [(0.0, 0.0), (5.0, 8.66), (-10.0, 0.0)])
 def test_primitives_end_on_the_lattice_with_their_direction_and_respect_the_radius(wind):
     h = 10.0
     bank = BANK_FRACTION * math.radians(30.0)
-    radii = ground_turn_radius(THETA, V, bank, *wind)
-    prims = primitives(h, radii)
+
+    def radius(th):
+        return ground_turn_radius(th, V, bank, *wind)
+
+    prims = primitives(h, radius)
     for k in range(NK):
         assert 3 <= len(prims[k]) <= 5  # straight, one or two shapes each side
         for p in prims[k]:
@@ -68,10 +71,10 @@ def test_primitives_end_on_the_lattice_with_their_direction_and_respect_the_radi
             turn = (THETA[p.k_end] - THETA[k] + math.pi) % (2 * math.pi) - math.pi
             swept = float(np.sum(np.diff(p.theta)))
             assert swept == pytest.approx(turn, abs=math.radians(3.0))
-            # curvature between samples never tighter than the larger end radius
-            need = max(radii[k], radii[p.k_end])
+            # the curvature at each sample never tighter than R_g of its own direction
             curv = np.abs(np.diff(p.theta)) / (0.5 * (p.ds[1:] + p.ds[:-1]))
-            assert curv.max(initial=0.0) <= 1.0 / need * 1.01
+            mid = 0.5 * (p.theta[1:] + p.theta[:-1])
+            assert np.all(curv <= 1.0 / radius(mid) * 1.01)
     assert DIRS[0] == (1, 0)
 
 
@@ -126,6 +129,7 @@ def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight
     from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
 
     req = _with(default_mission(15), weights=STEPS[0], wind=PAPER_WIND, preset="skytether")
+    req.planner.solve_budget_s = 5.0  # the flight, not this machine's load, is under test
     run = fly_offline(req)
     m = run.metrics
     shortest = flyable_envelope(req, n_weights=3).shortest_flight_s
@@ -151,7 +155,8 @@ def test_no_lattice_edge_passes_through_an_inflated_zone_or_leaves_the_area(zx, 
     margin = 2.0
     lat = build_heading_lattice(req, margin_m=margin, bank_fraction=1.0)
     bank = math.radians(req.vehicle.bank_limit_deg)
-    prims = primitives(lat.h, ground_turn_radius(THETA, V, bank, *req.wind.components_m_s))
+    prims = primitives(lat.h, lambda th: ground_turn_radius(th, V, bank,
+                                                             *req.wind.components_m_s))
     k = lat.src % NK
     n0, n1 = lat.src // NK, lat.dst // NK
     di = n1 % lat.nx - n0 % lat.nx
