@@ -99,6 +99,19 @@ class Lattice:
         d[~self.node_free] = np.inf
         return int(np.argmin(d))
 
+    def window(self, cx: float, cy: float, half: int, step: int
+               ) -> tuple[float, float, NDArray[np.int64], NDArray[np.int64], Array]:
+        """A (2·half+1)² sub-lattice of stride ``step`` around (cx, cy): its origin (x, y), the
+        column and row indices clipped to the map, and each node's distance beyond the map
+        (rows y, columns x)."""
+        i0 = round((cx - self.x0) / self.h) - half * step
+        j0 = round((cy - self.y0) / self.h) - half * step
+        ii = i0 + step * np.arange(2 * half + 1)
+        jj = j0 + step * np.arange(2 * half + 1)
+        ic, jc = np.clip(ii, 0, self.nx - 1), np.clip(jj, 0, self.ny - 1)
+        beyond = self.h * np.hypot((ii - ic)[None, :], (jj - jc)[:, None])
+        return self.x0 + i0 * self.h, self.y0 + j0 * self.h, ic, jc, beyond
+
     def matrix(self, w_time: float, w_outage: float, reverse: bool = False) -> csr_matrix:
         cost = w_time * self.time_s + w_outage * self.outage_s + 1e-9
         n = self.n_states
@@ -352,16 +365,10 @@ class Guidance:
         Returns the patch origin (x, y) and the values, row-major in y then x. Nodes outside the
         map take the value of the nearest map node plus the cost of the distance to it.
         """
-        lat = self.lattice
-        i0 = round((cx - lat.x0) / lat.h) - half * step
-        j0 = round((cy - lat.y0) / lat.h) - half * step
-        ii = i0 + step * np.arange(2 * half + 1)
-        jj = j0 + step * np.arange(2 * half + 1)
-        ic, jc = np.clip(ii, 0, lat.nx - 1), np.clip(jj, 0, lat.ny - 1)
+        ox, oy, ic, jc, beyond = self.lattice.window(cx, cy, half, step)
         vals = self.value[np.ix_(jc, ic)]
-        excess = lat.h * np.hypot((ii - ic)[None, :], (jj - jc)[:, None])
-        vals = vals + excess * self.weights.w_target / self.request.vehicle.airspeed_m_s * 2.0
-        return lat.x0 + i0 * lat.h, lat.y0 + j0 * lat.h, vals
+        vals = vals + beyond * self.weights.w_target / self.request.vehicle.airspeed_m_s * 2.0
+        return ox, oy, vals
 
     def value_at(self, x_m: float, y_m: float) -> float:
         """Bilinear interpolation of V (for diagnostics and tests)."""

@@ -335,20 +335,13 @@ class HeadingField:
         """Values on a (2·half+1)² × UNIFORM_HEADINGS sub-lattice of stride ``step`` around
         (cx, cy): rows y, columns x, then direction. Nodes beyond the map take the nearest map
         node's values plus twice the flight cost of the distance to it."""
-        lat = self.lattice
-        i0 = round((cx - lat.x0) / lat.h) - half * step
-        j0 = round((cy - lat.y0) / lat.h) - half * step
-        ii = i0 + step * np.arange(2 * half + 1)
-        jj = j0 + step * np.arange(2 * half + 1)
-        ic, jc = np.clip(ii, 0, lat.nx - 1), np.clip(jj, 0, lat.ny - 1)
+        ox, oy, ic, jc, beyond = self.lattice.window(cx, cy, half, step)
         vals = self.value[np.ix_(jc, ic)].astype(float)
         if excess:  # H(x, y, θ) = V(x, y, θ) − min_θ' V(x, y, θ')
-            return lat.x0 + i0 * lat.h, lat.y0 + j0 * lat.h, vals - vals.min(axis=2,
-                                                                              keepdims=True)
-        beyond = lat.h * np.hypot((ii - ic)[None, :], (jj - jc)[:, None])
+            return ox, oy, vals - vals.min(axis=2, keepdims=True)
         vals = vals + (beyond * self.weights.w_target / self.request.vehicle.airspeed_m_s
                        * 2.0)[:, :, None]
-        return lat.x0 + i0 * lat.h, lat.y0 + j0 * lat.h, vals
+        return ox, oy, vals
 
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
         """V at the nearest node and uniform direction (diagnostics and tests)."""
