@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
@@ -111,6 +112,16 @@ class Lattice:
         ic, jc = np.clip(ii, 0, self.nx - 1), np.clip(jj, 0, self.ny - 1)
         beyond = self.h * np.hypot((ii - ic)[None, :], (jj - jc)[:, None])
         return self.x0 + i0 * self.h, self.y0 + j0 * self.h, ic, jc, beyond
+
+    @cached_property
+    def _edge_keys(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        keys = self.src * self.n_states + self.dst
+        return keys, np.argsort(keys)
+
+    def edges(self, a: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Indices of the edges a[i] → b[i] (each must exist)."""
+        keys, order = self._edge_keys
+        return np.asarray(order[np.searchsorted(keys, a * self.n_states + b, sorter=order)])
 
     def matrix(self, w_time: float, w_outage: float, reverse: bool = False) -> csr_matrix:
         cost = w_time * self.time_s + w_outage * self.outage_s + 1e-9
@@ -241,15 +252,12 @@ class RouteFigures:
 
 
 def _route_figures(lat: Lattice, nodes: list[int]) -> RouteFigures:
-    n = lat.nx * lat.ny
-    keys = lat.src * n + lat.dst
-    order = np.argsort(keys)
-    a = np.asarray(nodes[:-1], dtype=np.int64)
+    """Summed edge figures of a state sequence (nodes, or node·per_node + k states)."""
     b = np.asarray(nodes[1:], dtype=np.int64)
-    k = order[np.searchsorted(keys, a * n + b, sorter=order)]
+    k = lat.edges(np.asarray(nodes[:-1], dtype=np.int64), b)
     t, oe = lat.time_s[k], lat.outage_s[k]
     run = longest = 0.0
-    for te, o, dst in zip(t, oe, b, strict=True):
+    for te, o, dst in zip(t, oe, b // lat.per_node, strict=True):
         run += float(o)
         longest = max(longest, run)
         if o < te - 1e-12:  # the edge touches coverage: the run ends, or starts inside it
@@ -445,21 +453,31 @@ def lower_envelope(request: MissionRequest, *, n_weights: int = 41, spacing_m: f
     extra = (math.hypot(float(sx) - request.start.x_m, float(sy) - request.start.y_m)
              + max(0.0, math.hypot(float(gx) - request.target.x_m, float(gy) - request.target.y_m)
                    - request.planner.arrival_radius_m)) / v
+    return weight_sweep(lat, start, np.array([goal]), extra, n_weights,
+                        "target: no route from the start to the target on the lattice")
+
+
+def weight_sweep(lat: Lattice, start: int, goals: NDArray[np.int64], extra_s: float,
+                 n_weights: int, infeasible: str) -> Envelope:
+    """For each weight W_o1 (geometric towards 1, plus 1 and 0), the optimal path from
+    ``start`` to the cheapest of ``goals``: its (flight + ``extra_s``, disconnection) time;
+    distinct paths only, and their lower convex hull."""
     pts: list[EnvelopePoint] = []
     seen: set[tuple[int, ...]] = set()
     ws = 1.0 - np.geomspace(1e-3, 1.0, n_weights)[::-1] + 1e-3
     for w in np.clip(np.concatenate([[1.0], ws, [0.0]]), 0.0, 1.0):
         dist, pred = dijkstra(lat.matrix(float(w), 1.0 - float(w) + 1e-4), indices=start,
                               return_predecessors=True)
-        if not np.isfinite(dist[goal]):
-            raise GuidanceInfeasible("target: no route from the start to the target on the lattice")
+        if not np.isfinite(dist[goals]).any():
+            raise GuidanceInfeasible(infeasible)
+        goal = int(goals[np.argmin(dist[goals])])
         nodes = _path(pred, start, goal, forward=True)
         key = tuple(nodes)
         if key in seen:
             continue
         seen.add(key)
         f = _route_figures(lat, nodes)
-        pts.append(EnvelopePoint(float(w), f.flight_time_s + extra, f.disconnection_time_s,
+        pts.append(EnvelopePoint(float(w), f.flight_time_s + extra_s, f.disconnection_time_s,
                                  f.longest_outage_s))
     hull_t, hull_d = _lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
     return Envelope(pts, hull_t, hull_d)

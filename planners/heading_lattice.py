@@ -37,12 +37,13 @@ from planners.guidance import (
     OFFSETS,
     SAMPLE_M,
     Envelope,
-    EnvelopePoint,
     GuidanceInfeasible,
     Lattice,
-    _lower_hull,
+    _fill_blocked,
+    _path,
     _rasters,
     ground_speed,
+    weight_sweep,
 )
 from planners.guidance import RASTER_M as _RASTER_M
 from schemas.mission import MissionRequest, ObjectiveWeights
@@ -123,10 +124,10 @@ def _sampled(segments: list[tuple[str, float, float]], theta0: float, turn: int
     return np.array(px), np.array(py), np.array(pt), np.array(ds)
 
 
-def primitives(h: float, radius: float | Callable[[Array], Array]) -> list[list[Primitive]]:
+def primitives(h: float, radius: Callable[[Array], Array]) -> list[list[Primitive]]:
     """For each direction k: straight, and turns to k+1 and k−1 (the tightest corner and the
-    earliest turn) whose arc radius is at least ``radius``: a scalar, or R(θ) of the track
-    direction, whose largest value over the directions the arc sweeps is required."""
+    earliest turn) whose arc radius is at least the largest R(θ) over the track directions the
+    arc sweeps."""
     out: list[list[Primitive]] = []
     cells = np.arange(-MAX_CELLS, MAX_CELLS + 1)
     A, B = np.meshgrid(cells, cells, indexing="ij")
@@ -139,11 +140,7 @@ def primitives(h: float, radius: float | Callable[[Array], Array]) -> list[list[
         for turn in (1, -1):
             k2 = (k + turn) % NK
             delta = abs((THETA[k2] - THETA[k] + math.pi) % (2 * math.pi) - math.pi)
-            if callable(radius):
-                swept = THETA[k] + turn * np.linspace(0.0, delta, 9)
-                need_r = float(np.max(radius(swept)))
-            else:
-                need_r = float(radius)
+            need_r = float(np.max(radius(THETA[k] + turn * np.linspace(0.0, delta, 9))))
             eb = np.array([math.cos(THETA[k2]), math.sin(THETA[k2])])
             # end point d = t·e_a + u·e_b: t along the old direction to the corner, u after it
             det = ea[0] * eb[1] - ea[1] * eb[0]
@@ -181,13 +178,16 @@ class HeadingLattice(Lattice):
 
     per_node: ClassVar[int] = NK
 
-    def start_state(self, x_m: float, y_m: float, track_rad: float) -> int:
-        """The free node nearest the point, with the lattice direction nearest the track."""
-        gx, gy = self.xy(np.arange(self.nx * self.ny))
-        d = np.hypot(gx - x_m, gy - y_m)
-        d[~self.node_free] = np.inf
-        k = int(np.argmin(np.abs((THETA - track_rad + math.pi) % (2 * math.pi) - math.pi)))
-        return int(np.argmin(d)) * NK + k
+    def start_state(self, request: MissionRequest) -> int:
+        """The free node nearest the start, with the lattice direction nearest its ground
+        track (the air heading plus the wind, eq. 28)."""
+        s = request.start
+        v = request.vehicle.airspeed_m_s
+        wx, wy = request.wind.components_m_s
+        psi = math.radians(s.heading_deg)
+        track = math.atan2(v * math.sin(psi) + wy, v * math.cos(psi) + wx)
+        k = int(np.argmin(np.abs((THETA - track + math.pi) % (2 * math.pi) - math.pi)))
+        return self.nearest_free(s.x_m, s.y_m) * NK + k
 
     def goal_states(self, x_m: float, y_m: float, radius_m: float) -> NDArray[np.int64]:
         """Every direction at the free nodes within ``radius_m`` (at least the nearest node)."""
@@ -237,9 +237,10 @@ def _score(request: MissionRequest, h: float, margin_m: float, bank_fraction: fl
     ratio = round(h / _RASTER_M)
     if abs(ratio * _RASTER_M - h) > 1e-9:
         raise ValueError(f"spacing_m: must be a multiple of {_RASTER_M:g} m")
-    offs = [(np.rint(p.px / _RASTER_M).astype(int), np.rint(p.py / _RASTER_M).astype(int))
-            for ps in prims for p in ps]
-    pad = max(int(np.abs(np.concatenate([o for pair in offs for o in pair])).max()), 1) + 1
+    offsets = [[(np.rint(p.px / _RASTER_M).astype(int), np.rint(p.py / _RASTER_M).astype(int))
+                for p in ps] for ps in prims]
+    pad = 1 + max(int(max(np.abs(ox).max(), np.abs(oy).max()))
+                  for row in offsets for ox, oy in row)
     blocked_p = np.pad(blocked, pad, constant_values=1.0)
     cov_p = np.pad(cov, pad, constant_values=0.0)
 
@@ -254,8 +255,7 @@ def _score(request: MissionRequest, h: float, margin_m: float, bank_fraction: fl
     ii, jj = gi.ravel(), gj.ravel()
     srcs, dsts, times, outs = [], [], [], []
     for k in range(NK):
-        for p in prims[k]:
-            ox, oy = np.rint(p.px / _RASTER_M).astype(int), np.rint(p.py / _RASTER_M).astype(int)
+        for p, (ox, oy) in zip(prims[k], offsets[k], strict=True):
             dt = p.ds / ground_speed(p.theta, v, wx, wy)
             hit = np.zeros((ny, nx))
             outage = np.zeros((ny, nx))
@@ -291,14 +291,13 @@ class HeadingField:
         self.lattice = lat
         t = request.target
         goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)
-        dist, nxt, _src = dijkstra(
+        dist, nxt, src = dijkstra(
             lat.matrix(weights.w_target, weights.w_connectivity, True), indices=goals,
             min_only=True, return_predecessors=True)
-        self._next = nxt if keep_route else None  # 0.65 MB a mission: only for plots
+        # next state towards the target and the goal reached, per state: 1.3 MB a mission,
+        # kept only for plots
+        self._route = (nxt, src) if keep_route else None
         v = dist.reshape(lat.ny, lat.nx, NK)
-        self.reachable = bool(np.isfinite(v).any())
-        if not self.reachable:
-            raise GuidanceInfeasible("target: no flyable route reaches the target")
         self.loop_cost = (weights.w_target + weights.w_connectivity) * 2 * (
             2 * math.pi * request.vehicle.turn_radius_m / request.vehicle.airspeed_m_s)
         cap = EXCESS_CAP * self.loop_cost
@@ -313,35 +312,23 @@ class HeadingField:
         """The lattice route from the start state (nearest node and track) to the target: node
         positions (empty arrays if the start state has no flyable way on); needs
         ``keep_route``."""
-        if self._next is None:
+        if self._route is None:
             raise ValueError("HeadingField(keep_route=True) keeps the route")
-        lat = self.lattice
-        s = self.request.start
-        v = self.request.vehicle.airspeed_m_s
-        wx, wy = self.request.wind.components_m_s
-        psi = math.radians(s.heading_deg)
-        n = lat.start_state(s.x_m, s.y_m, math.atan2(v * math.sin(psi) + wy,
-                                                     v * math.cos(psi) + wx))
-        nodes: list[int] = []
-        while n >= 0 and len(nodes) <= lat.n_states:
-            nodes.append(n)
-            n = int(self._next[n])
+        nxt, goal_of = self._route
+        start = self.lattice.start_state(self.request)
+        nodes = _path(nxt, start, int(goal_of[start]), forward=False)
         if len(nodes) < 2:
             return np.zeros(0), np.zeros(0)
-        return lat.xy(np.asarray(nodes) // NK)
+        return self.lattice.xy(np.asarray(nodes) // NK)
 
-    def patch(self, cx: float, cy: float, half: int, step: int, excess: bool = False
-              ) -> tuple[float, float, Array]:
-        """Values on a (2·half+1)² × UNIFORM_HEADINGS sub-lattice of stride ``step`` around
-        (cx, cy): rows y, columns x, then direction. Nodes beyond the map take the nearest map
-        node's values plus twice the flight cost of the distance to it."""
-        ox, oy, ic, jc, beyond = self.lattice.window(cx, cy, half, step)
+    def excess_patch(self, cx: float, cy: float, half: int, step: int
+                     ) -> tuple[float, float, Array]:
+        """H(x, y, θ_u) = V − min_θ V on a (2·half+1)² × UNIFORM_HEADINGS sub-lattice of stride
+        ``step`` around (cx, cy): its origin and the values, rows y, columns x, then direction.
+        Nodes beyond the map take the nearest map node's values."""
+        ox, oy, ic, jc, _beyond = self.lattice.window(cx, cy, half, step)
         vals = self.value[np.ix_(jc, ic)].astype(float)
-        if excess:  # H(x, y, θ) = V(x, y, θ) − min_θ' V(x, y, θ')
-            return ox, oy, vals - vals.min(axis=2, keepdims=True)
-        vals = vals + (beyond * self.weights.w_target / self.request.vehicle.airspeed_m_s
-                       * 2.0)[:, :, None]
-        return ox, oy, vals
+        return ox, oy, vals - vals.min(axis=2, keepdims=True)
 
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
         """V at the nearest node and uniform direction (diagnostics and tests)."""
@@ -354,8 +341,6 @@ class HeadingField:
 def _capped(v: Array, cap: float, step_cost: float) -> Array:
     """Finite values: a direction with no flyable way on costs the node's best plus ``cap``
     (and at most that); nodes with no flyable state rise into the zones from their neighbours."""
-    from planners.guidance import _fill_blocked
-
     best = _fill_blocked(v.min(axis=2), step_cost)
     return np.asarray(np.minimum(v, best[:, :, None] + cap))
 
@@ -381,23 +366,12 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
     the full bank limit (a physical limit, not the guidance's 80 %)."""
     lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m,
                                 bank_fraction=1.0)
-    s = request.start
-    v = request.vehicle.airspeed_m_s
-    wx, wy = request.wind.components_m_s
-    psi = math.radians(s.heading_deg)
-    start = lat.start_state(s.x_m, s.y_m, math.atan2(v * math.sin(psi) + wy,
-                                                     v * math.cos(psi) + wx))
+    start = lat.start_state(request)
     t = request.target
     goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)
-    goal_set = np.zeros(lat.n_states, dtype=bool)
-    goal_set[goals] = True
     sx, sy = lat.xy(start // NK)
-    extra = math.hypot(float(sx) - s.x_m, float(sy) - s.y_m) / v
-    pts: list[EnvelopePoint] = []
-    seen: set[tuple[int, ...]] = set()
-    ws = 1.0 - np.geomspace(1e-3, 1.0, n_weights)[::-1] + 1e-3
-    keys = lat.src * lat.n_states + lat.dst
-    order = np.argsort(keys)
+    s = request.start
+    extra = math.hypot(float(sx) - s.x_m, float(sy) - s.y_m) / request.vehicle.airspeed_m_s
     # the start's own direction first; if the lattice cannot leave it (a zone just ahead that
     # only a turn begun at once clears), the nearest directions that can
     k0 = start % NK
@@ -409,26 +383,8 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
             break
     else:
         raise GuidanceInfeasible("target: no flyable route from the start state")
-    for w in np.clip(np.concatenate([[1.0], ws, [0.0]]), 0.0, 1.0):
-        dist, pred = dijkstra(lat.matrix(float(w), 1.0 - float(w) + 1e-4), indices=start,
-                              return_predecessors=True)
-        cand = np.flatnonzero(goal_set & np.isfinite(dist))
-        end = int(cand[np.argmin(dist[cand])])
-        nodes = [end]
-        while nodes[-1] != start:
-            nodes.append(int(pred[nodes[-1]]))
-        nodes = nodes[::-1]
-        key = tuple(nodes)
-        if key in seen:
-            continue
-        seen.add(key)
-        a = np.asarray(nodes[:-1], dtype=np.int64)
-        bb = np.asarray(nodes[1:], dtype=np.int64)
-        k = order[np.searchsorted(keys, a * lat.n_states + bb, sorter=order)]
-        pts.append(EnvelopePoint(float(w), float(lat.time_s[k].sum()) + extra,
-                                 float(lat.outage_s[k].sum()), float("nan")))
-    hull_t, hull_d = _lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
-    return Envelope(pts, hull_t, hull_d)
+    return weight_sweep(lat, start, goals, extra, n_weights,
+                        "target: no flyable route from the start state")
 
 
 __all__ = [

@@ -98,7 +98,7 @@ def test_the_cost_to_go_prices_the_turn_a_point_mass_would_not():
     assert f.value_at(100.0, 200.0, 0.0) == pytest.approx(toward, rel=1e-5)
     assert f.value_at(100.0, 200.0, math.pi) == pytest.approx(
         min(away, float(f.value[node // lat.nx, node % lat.nx].min()) + cap), rel=1e-5)
-    _ox, _oy, h = f.patch(100.0, 200.0, 5, 1, excess=True)
+    _ox, _oy, h = f.excess_patch(100.0, 200.0, 5, 1)
     assert float(h.min()) == 0.0 and float(h.max()) <= cap + 1e-4
 
 

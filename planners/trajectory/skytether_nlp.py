@@ -43,11 +43,10 @@ HORIZON_FACTOR = 1.0
 """The skytether horizon is this multiple of N·Ts (the paper's 6 s)."""
 HEADING_TERM = 1.5
 """Weight of the local terminal heading term, used only without the heading field (0: off)."""
-HEADING_FIELD: str | bool = "excess"
-"""Terminal heading pricing away from the target: "value" — the flyable cost-to-go V(x, y, θ)
-of the heading lattice (planners/heading_lattice.py, θ the ground track) replaces V(x, y);
-"excess" — V(x, y) + the lattice's heading excess H(x, y, θ); False — V(x, y) + the local
-heading term."""
+HEADING_FIELD = True
+"""The terminal heading is priced away from the target by the flyable lattice's heading excess
+H(x, y, θ) (planners/heading_lattice.py, θ the ground track); False: by the local heading
+term (the rule before 2026-12-13)."""
 APPROACH_TURNS = 3.0
 """Within about this many (air) turn radii of the target the terminal heading term gives way to
 the turn-radius excess of the wind-corrected Dubins time to the target (0 turns it off)."""
@@ -125,7 +124,7 @@ class SkytetherNlp:
         PH = 2 * self.hhalf + 1
         self.PH = PH
         horigin = ca.SX.sym("horigin", 2)
-        hcoef = [ca.SX.sym(f"hcoef{u}", PH, PH) for u in range(NU)]  # V or H at (x, y, θ_u)
+        hcoef = [ca.SX.sym(f"hcoef{u}", PH, PH) for u in range(NU)]  # H at (x, y, θ_u)
         p = ca.vertcat(x0, wind, w, tgt, ca.vec(zones), origin, ca.vec(coef), horigin,
                        *[ca.vec(c) for c in hcoef])
         self.NU = NU
@@ -152,19 +151,20 @@ class SkytetherNlp:
             d2 = (q[0] - tgt[0]) ** 2 + (q[1] - tgt[1]) ** 2
             return 0.5 * (1 + ca.tanh((r_arr**2 - d2) / (4 * r_arr * ARRIVAL_SOFTNESS_M)))
 
+        def basis(q: ca.SX, org: ca.SX, spacing: float, n: int) -> tuple[ca.SX, ca.SX]:
+            """Cubic B-spline bases in x and y of a patch of n² knots from ``org``."""
+            tx = (q[0] - org[0]) / spacing
+            ty = (q[1] - org[1]) / spacing
+            return (ca.vertcat(*[bspline3(tx - i) for i in range(n)]),
+                    ca.vertcat(*[bspline3(ty - j) for j in range(n)]))
+
         def value(q: ca.SX) -> ca.SX:
-            tx = (q[0] - origin[0]) / PATCH_SPACING_M
-            ty = (q[1] - origin[1]) / PATCH_SPACING_M
-            bx = ca.vertcat(*[bspline3(tx - i) for i in range(P)])
-            by = ca.vertcat(*[bspline3(ty - j) for j in range(P)])
+            bx, by = basis(q, origin, PATCH_SPACING_M, P)
             return ca.mtimes(by.T, ca.mtimes(coef, bx))
 
         def value3(q: ca.SX) -> ca.SX:
-            # V(x, y, θ): cubic B-splines in x, y and (periodic) in the ground track θ
-            tx = (q[0] - horigin[0]) / HS
-            ty = (q[1] - horigin[1]) / HS
-            bx = ca.vertcat(*[bspline3(tx - i) for i in range(PH)])
-            by = ca.vertcat(*[bspline3(ty - j) for j in range(PH)])
+            # H(x, y, θ): cubic B-splines in x, y and (periodic) in the ground track θ
+            bx, by = basis(q, horigin, HS, PH)
             track = ca.atan2(v * ca.sin(q[2]) + wind[1], v * ca.cos(q[2]) + wind[0])
             tu = track / (2 * math.pi / NU)
             acc = ca.SX(0.0)
@@ -216,8 +216,12 @@ class SkytetherNlp:
                 J = J + scale * BOX_WEIGHT * (xk[4] if BOX_UNTIL_ARRIVAL else 1.0) * box
         qM = X[M]
         VM = value(qM)
+        # the terminal heading's price away from the target: the flyable lattice's heading
+        # excess H(x, y, θ), or without it the local heading term
         heading_term = ca.SX(0.0)
-        if HEADING_TERM and not HEADING_FIELD:
+        if HEADING_FIELD:
+            heading_term = value3(qM)
+        elif HEADING_TERM:
             # heading-aware cost-to-go: V ignores ψ; a terminal heading away from the descent
             # direction −∇V costs about R_turn·|∇V|·(1 − cos Δψ) (a U-turn ≈ 2 R_turn of flight)
             gV = ca.gradient(VM, qM)[:2]
@@ -246,18 +250,8 @@ class SkytetherNlp:
                 near = near * 0.5 * (1 + ca.tanh((gap - SIGHT_MARGIN_M) / SIGHT_SOFTNESS_M))
             # priced where the turning is flown: at the target (docs/formulation.md §2)
             rate = w_t + w_c * outage(tgt)
-            if HEADING_FIELD == "value":  # away from the target the flyable V(x, y, θ)
-                J = J + qM[4] * (near * (VM + rate * excess) + (1 - near) * value3(qM))
-            elif HEADING_FIELD == "excess":
-                J = J + qM[4] * (VM + near * rate * excess + (1 - near) * value3(qM))
-            else:
-                J = J + qM[4] * (VM + near * rate * excess + (1 - near) * heading_term)
-        elif HEADING_FIELD == "value":
-            J = J + qM[4] * value3(qM)
-        elif HEADING_FIELD == "excess":
-            J = J + qM[4] * (VM + value3(qM))
-        else:
-            J = J + qM[4] * (VM + heading_term)
+            heading_term = near * rate * excess + (1 - near) * heading_term
+        J = J + qM[4] * (VM + heading_term)
         self.equality = equality
 
         stages: list[ca.SX] = []
@@ -472,14 +466,15 @@ class SkytetherHorizon:
         self.nlp = shared_nlp(request, max_iter=max_iter)
         self.request = request
         self.guidance = guidance
-        if self.nlp.NU and field is None:
-            raise ValueError("the skytether NLP's terminal cost needs a HeadingField")
+        if bool(self.nlp.NU) != (field is not None):
+            raise ValueError("a HeadingField goes with (and only with) HEADING_FIELD")
         self.field = field
         self.weights = weights
         self.dt = self.nlp.dt
         self.M = self.nlp.M
         self.stride = max(1, round(PATCH_SPACING_M / guidance.lattice.h))
-        self.hstride = max(1, round(HEADING_PATCH_SPACING_M / guidance.lattice.h))
+        self.hstride = (max(1, round(HEADING_PATCH_SPACING_M / field.lattice.h))
+                        if field is not None else 1)
         self._t0: float | None = None
         self._z: Array | None = None
         self._lam_g: Array | None = None
@@ -549,9 +544,9 @@ class SkytetherHorizon:
         ox, oy, vals = self.guidance.patch(float(x0[0]), float(x0[1]), nlp.half, self.stride)
         hvals = None
         hox = hoy = 0.0
-        if self.field is not None and nlp.NU:
-            hox, hoy, hvals = self.field.patch(float(x0[0]), float(x0[1]), nlp.hhalf,
-                                               self.hstride, excess=HEADING_FIELD == "excess")
+        if self.field is not None:
+            hox, hoy, hvals = self.field.excess_patch(float(x0[0]), float(x0[1]), nlp.hhalf,
+                                                      self.hstride)
         p = nlp.parameters(
             x0, self.request.wind.components_m_s, self.weights,
             (self.request.target.x_m, self.request.target.y_m),

@@ -167,7 +167,7 @@ def table_markdown(summary: dict[str, Any]) -> str:
             lines.append(f"| {preset}: heading-free envelope at that flight time (s) | "
                          + " | ".join(_f(x) for x in r["envelope_disconnection_s"]) + " |")
             lines.append(f"| {preset}: flyable envelope at that flight time (s) | "
-                         + " | ".join(_f(x) for x in r.get("flyable_disconnection_s", [])) + " |")
+                         + " | ".join(_f(x) for x in r["flyable_disconnection_s"]) + " |")
         lines.append("")
     lines += ["## Goals (issue 4 §6)", "", "| goal | measured |", "|---|---|"]
     for k, v in summary["goals"].items():

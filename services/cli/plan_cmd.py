@@ -291,7 +291,7 @@ def cmd_pareto(args: argparse.Namespace) -> int:
 
 
 def _plot_pareto(path: Path, env: Envelope, results: dict[str, list[dict[str, Any]]],
-                 fly: Envelope | None = None) -> None:
+                 fly: Envelope) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -301,8 +301,7 @@ def _plot_pareto(path: Path, env: Envelope, results: dict[str, list[dict[str, An
     ax.plot(env.hull_t, env.hull_d, "k:", lw=1.2, label="heading-free lattice envelope")
     ax.plot([p.flight_time_s for p in env.points], [p.disconnection_time_s for p in env.points],
             "k.", ms=3)
-    if fly is not None:
-        ax.plot(fly.hull_t, fly.hull_d, "k-", lw=1.5, label="flyable envelope (turn radius)")
+    ax.plot(fly.hull_t, fly.hull_d, "k-", lw=1.5, label="flyable envelope (turn radius)")
     marks = {"skytether": ("tab:blue", "o"), "paper": ("tab:orange", "s")}
     for p, rows in results.items():
         ok = [r for r in rows if r["reached"]]
