@@ -30,6 +30,7 @@ from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import minimum_filter
 from scipy.sparse.csgraph import dijkstra
 
 from planners.cache import LruCache
@@ -66,6 +67,10 @@ turns (W_o1 + W_o2)·2·2πR/v: a direction the lattice cannot continue from (it
 50–70 m long) is usually still flyable by a sharper turn, and uncapped (a full loop) the field
 was too rough for the NLP (docs/formulation.md, planner §2)."""
 UNIFORM_HEADINGS = 16
+EXCESS_SMOOTH_NODES = 5
+"""The heading excess H is the least of H over this many nodes square around a node (per
+direction) before the NLP's coarse knots sample it: single-state lattice artefacts (a state
+whose few primitives all run into a zone) are not the broad penalty H is for."""
 """V is resampled to this many uniform track directions for the NLP's periodic spline."""
 
 
@@ -305,8 +310,13 @@ class HeadingField:
                                                              + weights.w_connectivity)
         value = _uniform(_capped(v, cap, step))
         self.value = value.astype(np.float32)
-        """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x); the
-        heading excess H = V − min_θ V (≤ the cap) is taken from it per patch."""
+        """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x)."""
+        excess = value - value.min(axis=2, keepdims=True)
+        if EXCESS_SMOOTH_NODES > 1:
+            excess = minimum_filter(excess, size=(EXCESS_SMOOTH_NODES, EXCESS_SMOOTH_NODES, 1),
+                                    mode="nearest")
+        self.excess = excess.astype(np.float32)
+        """H(x, y, θ_u) = V − min_θ V (≤ the cap), least over EXCESS_SMOOTH_NODES² nodes."""
 
     def route_xy(self) -> tuple[Array, Array]:
         """The lattice route from the start state (nearest node and track) to the target: node
@@ -327,8 +337,7 @@ class HeadingField:
         ``step`` around (cx, cy): its origin and the values, rows y, columns x, then direction.
         Nodes beyond the map take the nearest map node's values."""
         ox, oy, ic, jc, _beyond = self.lattice.window(cx, cy, half, step)
-        vals = self.value[np.ix_(jc, ic)].astype(float)
-        return ox, oy, vals - vals.min(axis=2, keepdims=True)
+        return ox, oy, self.excess[np.ix_(jc, ic)].astype(float)
 
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
         """V at the nearest node and uniform direction (diagnostics and tests)."""

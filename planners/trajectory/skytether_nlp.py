@@ -481,20 +481,38 @@ class SkytetherHorizon:
         self._lam_x: Array | None = None
         self.failures = 0
         """Consecutive failed or rejected solves (the next solve is then a cold one)."""
+        self._slot_zone = [-1] * ZONE_SLOTS
+        """The map zone index held by each zone slot (−1: empty)."""
 
-    def zone_slots(self, x: float, y: float) -> Array:
-        """The K zones the horizon can reach, nearest first: rows x, y, inflated radius."""
+    def zone_slots(self, x: float, y: float) -> tuple[Array, list[int]]:
+        """The K zones the horizon can reach, nearest first, in *stable* slots: rows x, y,
+        inflated radius (empty slots far away), and the slots whose zone changed since the
+        last call. A zone keeps its slot while it stays among the K nearest reachable ones,
+        so the shifted multipliers of the warm start stay with their zone (a swap of two
+        slots' order sent a warm solve of the seed-18 Step 3 mission to another route)."""
         r_uav = self.request.vehicle.safety_radius_m
         rows = []
-        for z in self.request.map.no_fly_zones:
+        for i, z in enumerate(self.request.map.no_fly_zones):
             R = z.radius_m + r_uav + DISCRETISATION_MARGIN_M
             gap = math.hypot(z.x_m - x, z.y_m - y) - R
             if gap <= self.nlp.reach_m:
-                rows.append((gap, z.x_m, z.y_m, R))
+                rows.append((gap, i, z.x_m, z.y_m, R))
         rows.sort()
-        if not rows:
-            return np.zeros((3, 0))
-        return np.array([[r[1], r[2], r[3]] for r in rows[:ZONE_SLOTS]]).T
+        rows = rows[:ZONE_SLOTS]
+        wanted = {r[1]: r for r in rows}
+        old = self._slot_zone
+        slots = [i if i in wanted else -1 for i in old]
+        free = [j for j, i in enumerate(slots) if i < 0]
+        for r in rows:
+            if r[1] not in slots:
+                slots[free.pop(0)] = r[1]
+        self._slot_zone = slots
+        out = np.zeros((3, ZONE_SLOTS))
+        out[0, :], out[1, :] = FAR, FAR
+        for j, i in enumerate(slots):
+            if i >= 0:
+                out[:, j] = wanted[i][2:]
+        return out, [j for j in range(ZONE_SLOTS) if slots[j] != old[j]]
 
     def _shift(self, arr: Array, k: int, block: int, n_blocks: int) -> Array:
         """Shift stage-ordered data by k blocks, repeating the last block."""
@@ -541,6 +559,12 @@ class SkytetherHorizon:
             sy = x0[1] + ts * (v * math.sin(x0[2]) + wy)
             st = np.stack([sx, sy, np.full_like(ts, x0[2]), np.zeros_like(ts)], axis=1)
             guess = nlp.pack(st, np.zeros(self.M), u_prev)
+        zones, changed = self.zone_slots(float(x0[0]), float(x0[1]))
+        if lam_g is not None and changed:  # a slot's new zone starts without a multiplier
+            rows = np.arange(self.M + 1)[:, None] * (NXS + ZONE_SLOTS) + NXS
+            rows[-1] -= NXS  # the last stage has no dynamics rows
+            lam_g = lam_g.copy()
+            lam_g[(rows + np.asarray(changed)[None, :]).ravel()] = 0.0
         ox, oy, vals = self.guidance.patch(float(x0[0]), float(x0[1]), nlp.half, self.stride)
         hvals = None
         hox = hoy = 0.0
@@ -550,7 +574,7 @@ class SkytetherHorizon:
         p = nlp.parameters(
             x0, self.request.wind.components_m_s, self.weights,
             (self.request.target.x_m, self.request.target.y_m),
-            self.zone_slots(float(x0[0]), float(x0[1])), (ox, oy), vals, hvals, (hox, hoy),
+            zones, (ox, oy), vals, hvals, (hox, hoy),
         )
         cold = self.failures > 0
         res, z, lg, lx = nlp.solve(p, u_prev, guess, None if cold else lam_g,
