@@ -299,8 +299,8 @@ class HeadingField:
         dist, nxt, src = dijkstra(
             lat.matrix(weights.w_target, weights.w_connectivity, True), indices=goals,
             min_only=True, return_predecessors=True)
-        # next state towards the target and the goal reached, per state: 1.3 MB a mission,
-        # kept only for plots
+        # next state towards the target and the goal reached, per state (1.3 MB a mission),
+        # and V itself (0.65 MB): kept only for plots and diagnostics
         self._route = (nxt, src) if keep_route else None
         v = dist.reshape(lat.ny, lat.nx, NK)
         self.loop_cost = (weights.w_target + weights.w_connectivity) * 2 * (
@@ -309,7 +309,7 @@ class HeadingField:
         step = lat.h / request.vehicle.airspeed_m_s * 3.0 * (weights.w_target
                                                              + weights.w_connectivity)
         value = _uniform(_capped(v, cap, step))
-        self.value = value.astype(np.float32)
+        self.value = value.astype(np.float32) if keep_route else None
         """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x)."""
         excess = value - value.min(axis=2, keepdims=True)
         if EXCESS_SMOOTH_NODES > 1:
@@ -340,7 +340,10 @@ class HeadingField:
         return ox, oy, self.excess[np.ix_(jc, ic)].astype(float)
 
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
-        """V at the nearest node and uniform direction (diagnostics and tests)."""
+        """V at the nearest node and uniform direction (diagnostics and tests); needs
+        ``keep_route``."""
+        if self.value is None:
+            raise ValueError("HeadingField(keep_route=True) keeps V")
         lat = self.lattice
         n = lat.index(x_m, y_m)
         u = round(track_rad / (2 * math.pi / UNIFORM_HEADINGS)) % UNIFORM_HEADINGS

@@ -18,6 +18,7 @@ from planners.heading_lattice import (
     EXCESS_CAP,
     NK,
     THETA,
+    UNIFORM_HEADINGS,
     HeadingField,
     build_heading_lattice,
     flyable_envelope,
@@ -93,13 +94,18 @@ def test_the_cost_to_go_prices_the_turn_a_point_mass_would_not():
     assert toward == pytest.approx((250.0 - r_arr) / V, rel=0.03)
     R = float(ground_turn_radius(np.array(0.0), V, BANK_FRACTION * math.radians(30), 0, 0))
     assert away - toward >= 0.8 * math.pi * R / V
-    f = HeadingField(req, w)
+    f = HeadingField(req, w, keep_route=True)
+    assert f.value is not None
     cap = EXCESS_CAP * f.loop_cost
     assert f.value_at(100.0, 200.0, 0.0) == pytest.approx(toward, rel=1e-5)
     assert f.value_at(100.0, 200.0, math.pi) == pytest.approx(
         min(away, float(f.value[node // lat.nx, node % lat.nx].min()) + cap), rel=1e-5)
     _ox, _oy, h = f.excess_patch(100.0, 200.0, 5, 1)
     assert float(h.min()) == 0.0 and float(h.max()) <= cap + 1e-4
+    # smoothing (least over EXCESS_SMOOTH_NODES² nodes) keeps a broad penalty: facing away
+    # still costs the turn-round everywhere around the point
+    back = UNIFORM_HEADINGS // 2
+    assert float(h[:, :, back].min()) >= 0.8 * min(away - toward, cap)
 
 
 def test_flyable_envelope_is_not_below_the_heading_free_one_when_the_start_faces_away():
@@ -138,6 +144,24 @@ def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight
     # no loop: the heading never turns through more than a half turn in total beyond the route's
     turned = float(np.abs(np.diff(np.unwrap(run.psi))).sum())
     assert turned < 2.5 * math.pi
+
+
+def test_a_step3_mission_keeps_the_shortest_flyable_route():
+    """Seed 18, no wind, Step 3: with the raw heading excess (single lattice states whose few
+    primitives all run into a zone, ~12 s of excess next to 0) a warm solve jumped from the
+    gap the lattice routes take to a parallel corridor: +2 % of flight and 49 s of
+    disconnection instead of 31. The smoothed excess keeps the route."""
+    from planners.scenarios import default_mission
+    from planners.trajectory.offline import fly_offline
+    from services.cli.plan_cmd import STEPS, _with
+
+    req = _with(default_mission(18), weights=STEPS[2], preset="skytether")
+    req.planner.solve_budget_s = 5.0
+    m = fly_offline(req).metrics
+    env = flyable_envelope(req)
+    assert m.reached and m.nfz_incursions == 0
+    assert m.flight_time_s <= 1.02 * env.shortest_flight_s
+    assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 
 @given(zx=st.floats(80.0, 320.0), zy=st.floats(80.0, 320.0), zr=st.floats(10.0, 60.0),

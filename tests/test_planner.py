@@ -313,3 +313,36 @@ def test_approach_excess_prices_what_the_turn_radius_and_the_wind_add():
     assert tf_calm == pytest.approx(389.0 / V, rel=1e-3) and abs(ex_calm) < 0.25  # table: ~4 m
     ex_abeam, _ = (float(a) for a in f([950.0, 100.0, 0.0, 0.0], [950.0, 250.0], wind))
     assert ex_abeam > 0.5 * 2 * math.pi * R / V
+
+
+def test_zone_slots_keep_their_zone_while_it_stays_among_the_nearest():
+    """The K zone slots are parameters of one built NLP whose warm start carries multipliers per
+    slot: a zone keeps its slot while it stays among the K nearest reachable zones, a new zone
+    takes a free slot (reported as changed), and empty slots lie far away."""
+    from planners.trajectory.skytether_nlp import FAR, ZONE_SLOTS
+
+    zones = [(60.0 + 40.0 * i, 130.0 + 240.0 * (i % 2), 12.0) for i in range(11)]
+    req = small_request(zones=zones, bounds=SMALL)
+    hz = MissionPlanner(req).horizon
+    r_pad = req.vehicle.safety_radius_m
+    before: list[int] = [-1] * ZONE_SLOTS
+    seen_change = 0
+    for x in np.linspace(40.0, 460.0, 43):
+        rows, changed = hz.zone_slots(float(x), 250.0)  # type: ignore[attr-defined]
+        slots = list(hz._slot_zone)  # type: ignore[attr-defined]
+        gaps = sorted((math.hypot(zx - x, zy - 250.0) - zr - r_pad - 1.0, i)
+                      for i, (zx, zy, zr) in enumerate(zones))
+        want = {i for g, i in gaps if g <= hz.nlp.reach_m}  # type: ignore[attr-defined]
+        want = {i for _g, i in sorted((g, i) for g, i in gaps if i in want)[:ZONE_SLOTS]}
+        assert {i for i in slots if i >= 0} == want
+        for j, i in enumerate(slots):
+            if i >= 0:
+                assert rows[0, j] == zones[i][0] and rows[1, j] == zones[i][1]
+                if before[j] >= 0 and before[j] in want:
+                    assert i == before[j]  # kept its slot
+            else:
+                assert rows[0, j] == FAR
+        assert changed == [j for j in range(ZONE_SLOTS) if slots[j] != before[j]]
+        seen_change += len(changed)
+        before = slots
+    assert seen_change > ZONE_SLOTS  # zones came and went along the way
