@@ -311,7 +311,10 @@ class HeadingField:
         value = _uniform(_capped(v, cap, step))
         self.value = value.astype(np.float32) if keep_route else None
         """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x)."""
-        excess = value - value.min(axis=2, keepdims=True)
+        self.best = value.min(axis=2)
+        """min_θ V(x, y, θ): the flyable cost-to-go from the best direction (rows y, columns x;
+        rising into the zones like the heading-free field)."""
+        excess = value - self.best[:, :, None]
         if EXCESS_SMOOTH_NODES > 1:
             excess = minimum_filter(excess, size=(EXCESS_SMOOTH_NODES, EXCESS_SMOOTH_NODES, 1),
                                     mode="nearest")
@@ -338,6 +341,15 @@ class HeadingField:
         Nodes beyond the map take the nearest map node's values."""
         ox, oy, ic, jc, _beyond = self.lattice.window(cx, cy, half, step)
         return ox, oy, self.excess[np.ix_(jc, ic)].astype(float)
+
+    def best_patch(self, cx: float, cy: float, half: int, step: int
+                   ) -> tuple[float, float, Array]:
+        """min_θ V on a (2·half+1)² sub-lattice of stride ``step`` around (cx, cy), like
+        :meth:`planners.guidance.Guidance.patch` (beyond the map: the nearest node's value plus
+        twice the flight time of the distance to it)."""
+        ox, oy, ic, jc, beyond = self.lattice.window(cx, cy, half, step)
+        rate = self.weights.w_target / self.request.vehicle.airspeed_m_s * 2.0
+        return ox, oy, self.best[np.ix_(jc, ic)] + beyond * rate
 
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
         """V at the nearest node and uniform direction (diagnostics and tests); needs

@@ -164,6 +164,23 @@ def test_a_step3_mission_keeps_the_shortest_flyable_route():
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 
+def test_a_windy_mission_follows_the_flyable_corridor_not_the_heading_free_one():
+    """Seed 18, 10 m/s at 60°, Step 1: the heading-free cost-to-go leads through a corridor
+    whose downwind turns (R_g up to 250 m) the aircraft cannot fly along it: 25.8 s of
+    disconnection, 18 % above the flyable envelope. The flyable V away from the target keeps
+    it within 15 %."""
+    from planners.scenarios import default_mission
+    from planners.trajectory.offline import fly_offline
+    from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
+
+    req = _with(default_mission(18), weights=STEPS[0], wind=PAPER_WIND, preset="skytether")
+    req.planner.solve_budget_s = 5.0
+    m = fly_offline(req).metrics
+    env = flyable_envelope(req)
+    assert m.reached and m.nfz_incursions == 0
+    assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
+
+
 @given(zx=st.floats(80.0, 320.0), zy=st.floats(80.0, 320.0), zr=st.floats(10.0, 60.0),
        wind=st.floats(0.0, 10.0), towards=st.floats(0.0, 360.0))
 @settings(max_examples=8, deadline=None)

@@ -44,6 +44,15 @@ HORIZON_FACTOR = 1.0
 HEADING_TERM = 1.5
 """Weight of the local terminal heading term, used only without the heading field (0: off)."""
 HEADING_FIELD = True
+FLYABLE_POSITION_VALUE = True
+"""With the heading field, V(x, y) away from the target is the flyable cost-to-go from the best
+direction (min_θ of the heading lattice's), not the heading-free guidance's, whose corridors in
+strong wind need turns the aircraft cannot fly (docs/formulation.md, planner §3)."""
+FLYABLE_FROM_TURNS = 3.0
+"""Within this many (air) turn radii of the target V stays the heading-free one, where the
+approach term prices the turn radius (the flyable V there sent two windy approaches round)."""
+FLYABLE_BLEND_TURNS = 1.0
+"""... and blends linearly into the flyable V over this many turn radii further out."""
 """The terminal heading is priced away from the target by the flyable lattice's heading excess
 H(x, y, θ) (planners/heading_lattice.py, θ the ground track); False: by the local heading
 term (the rule before 2026-12-13)."""
@@ -566,6 +575,18 @@ class SkytetherHorizon:
             lam_g = lam_g.copy()
             lam_g[(rows + np.asarray(changed)[None, :]).ravel()] = 0.0
         ox, oy, vals = self.guidance.patch(float(x0[0]), float(x0[1]), nlp.half, self.stride)
+        if self.field is not None and FLYABLE_POSITION_VALUE:
+            _fx, _fy, fvals = self.field.best_patch(float(x0[0]), float(x0[1]), nlp.half,
+                                                    self.stride)
+            # knots (rows y, columns x): the flyable value away from the target, the
+            # heading-free one where the approach term prices the turn radius
+            kx = ox + np.arange(vals.shape[1]) * PATCH_SPACING_M
+            ky = oy + np.arange(vals.shape[0]) * PATCH_SPACING_M
+            d = np.hypot(kx[None, :] - self.request.target.x_m,
+                         ky[:, None] - self.request.target.y_m)
+            R = self.request.vehicle.turn_radius_m
+            wf = np.clip((d - FLYABLE_FROM_TURNS * R) / (FLYABLE_BLEND_TURNS * R), 0.0, 1.0)
+            vals = wf * fvals + (1 - wf) * vals
         hvals = None
         hox = hoy = 0.0
         if self.field is not None:
