@@ -31,6 +31,10 @@ from services.gcwatch import watch_gc
 from services.vehicle.models import FlownAircraft, make_aircraft
 
 log = logging.getLogger("skytether.vehicle")
+BUILD_LOCK = threading.Lock()
+"""Aircraft are built one at a time: each mission's aircraft is made in its own thread, and the
+GTM design (CasADi trim and Jacobians, built on first use per design point) is not thread-safe;
+20 simultaneous mission starts segfaulted in libcasadi in 2 of 5 load runs (2026-12-13)."""
 
 TICK_S = 0.05
 PLAN_STALE_S = 1.0
@@ -147,7 +151,9 @@ class VehicleService:
             return
         if record.status.state in TERMINAL_STATES:
             return
-        aircraft = make_aircraft(record.request, self.model, self.controller)
+        with BUILD_LOCK:  # CasADi (trim, linearisation) is not thread-safe
+            aircraft = make_aircraft(record.request, self.model, self.controller)
+            geofence = Geofence(record.request)
         # the publisher exists before the aircraft ticks, so no sample (seq 0 on) is dropped
         publisher = self.session.declare_publisher(
             keys.telemetry(record.request.vehicle_id), encoding=JSON
@@ -158,7 +164,7 @@ class VehicleService:
                 return
             self._publishers[mission_id] = publisher
             self.vehicles[mission_id] = SimVehicle(
-                request=record.request, aircraft=aircraft, geofence=Geofence(record.request)
+                request=record.request, aircraft=aircraft, geofence=geofence
             )
             v = self.vehicles[mission_id]
             for plan in (record.last_plan, self.pending_plans.pop(mission_id, None)):
