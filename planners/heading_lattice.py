@@ -311,7 +311,7 @@ class HeadingField:
         value = _uniform(_capped(v, cap, step))
         self.value = value.astype(np.float32) if keep_route else None
         """V(x, y, θ_u) at UNIFORM_HEADINGS uniform track directions (rows y, columns x)."""
-        self.best = value.min(axis=2).astype(np.float32)
+        self.best = value.min(axis=2)
         """min_θ V(x, y, θ): the flyable cost-to-go from the best direction (rows y, columns x;
         rising into the zones like the heading-free field)."""
         excess = value - self.best[:, :, None]
@@ -349,7 +349,7 @@ class HeadingField:
         twice the flight time of the distance to it)."""
         ox, oy, ic, jc, beyond = self.lattice.window(cx, cy, half, step)
         rate = self.weights.w_target / self.request.vehicle.airspeed_m_s * 2.0
-        return ox, oy, self.best[np.ix_(jc, ic)].astype(float) + beyond * rate
+        return ox, oy, self.best[np.ix_(jc, ic)] + beyond * rate
 
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
         """V at the nearest node and uniform direction (diagnostics and tests); needs
