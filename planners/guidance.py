@@ -113,6 +113,14 @@ class Lattice:
         beyond = self.h * np.hypot((ii - ic)[None, :], (jj - jc)[:, None])
         return self.x0 + i0 * self.h, self.y0 + j0 * self.h, ic, jc, beyond
 
+    def value_patch(self, value: Array, cx: float, cy: float, half: int, step: int,
+                    w_target: float, airspeed: float) -> tuple[float, float, Array]:
+        """A cost-to-go ``value`` (rows y, columns x) on :meth:`window`: origin and values, a
+        node beyond the map taking its nearest map node's value plus twice the flight time of
+        the distance to it at ``w_target``."""
+        ox, oy, ic, jc, beyond = self.window(cx, cy, half, step)
+        return ox, oy, value[np.ix_(jc, ic)] + beyond * w_target / airspeed * 2.0
+
     @cached_property
     def _edge_keys(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         keys = self.src * self.n_states + self.dst
@@ -373,10 +381,8 @@ class Guidance:
         Returns the patch origin (x, y) and the values, row-major in y then x. Nodes outside the
         map take the value of the nearest map node plus the cost of the distance to it.
         """
-        ox, oy, ic, jc, beyond = self.lattice.window(cx, cy, half, step)
-        vals = self.value[np.ix_(jc, ic)]
-        vals = vals + beyond * self.weights.w_target / self.request.vehicle.airspeed_m_s * 2.0
-        return ox, oy, vals
+        return self.lattice.value_patch(self.value, cx, cy, half, step, self.weights.w_target,
+                                        self.request.vehicle.airspeed_m_s)
 
     def value_at(self, x_m: float, y_m: float) -> float:
         """Bilinear interpolation of V (for diagnostics and tests)."""

@@ -344,12 +344,10 @@ class HeadingField:
 
     def best_patch(self, cx: float, cy: float, half: int, step: int
                    ) -> tuple[float, float, Array]:
-        """min_θ V on a (2·half+1)² sub-lattice of stride ``step`` around (cx, cy), like
-        :meth:`planners.guidance.Guidance.patch` (beyond the map: the nearest node's value plus
-        twice the flight time of the distance to it)."""
-        ox, oy, ic, jc, beyond = self.lattice.window(cx, cy, half, step)
-        rate = self.weights.w_target / self.request.vehicle.airspeed_m_s * 2.0
-        return ox, oy, self.best[np.ix_(jc, ic)] + beyond * rate
+        """min_θ V on a (2·half+1)² sub-lattice of stride ``step`` around (cx, cy), as
+        :meth:`planners.guidance.Guidance.patch` gives the heading-free V."""
+        return self.lattice.value_patch(self.best, cx, cy, half, step, self.weights.w_target,
+                                        self.request.vehicle.airspeed_m_s)
 
     def value_at(self, x_m: float, y_m: float, track_rad: float) -> float:
         """V at the nearest node and uniform direction (diagnostics and tests); needs

@@ -332,8 +332,8 @@ def test_zone_slots_keep_their_zone_while_it_stays_among_the_nearest():
         slots = list(hz._slot_zone)  # type: ignore[attr-defined]
         gaps = sorted((math.hypot(zx - x, zy - 250.0) - zr - r_pad - 1.0, i)
                       for i, (zx, zy, zr) in enumerate(zones))
-        want = {i for g, i in gaps if g <= hz.nlp.reach_m}  # type: ignore[attr-defined]
-        want = {i for _g, i in sorted((g, i) for g, i in gaps if i in want)[:ZONE_SLOTS]}
+        reach = hz.nlp.reach_m  # type: ignore[attr-defined]
+        want = set([i for g, i in gaps if g <= reach][:ZONE_SLOTS])  # gaps: nearest first
         assert {i for i in slots if i >= 0} == want
         for j, i in enumerate(slots):
             if i >= 0:

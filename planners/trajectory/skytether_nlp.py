@@ -44,6 +44,9 @@ HORIZON_FACTOR = 1.0
 HEADING_TERM = 1.5
 """Weight of the local terminal heading term, used only without the heading field (0: off)."""
 HEADING_FIELD = True
+"""The terminal heading is priced away from the target by the flyable lattice's heading excess
+H(x, y, θ) (planners/heading_lattice.py, θ the ground track); False: by the local heading
+term (the rule before 2026-12-13)."""
 FLYABLE_POSITION_VALUE = True
 """With the heading field, V(x, y) away from the target is the flyable cost-to-go from the best
 direction (min_θ of the heading lattice's), not the heading-free guidance's, whose corridors in
@@ -53,9 +56,6 @@ FLYABLE_FROM_TURNS = 3.0
 approach term prices the turn radius (the flyable V there sent two windy approaches round)."""
 FLYABLE_BLEND_TURNS = 1.0
 """... and blends linearly into the flyable V over this many turn radii further out."""
-"""The terminal heading is priced away from the target by the flyable lattice's heading excess
-H(x, y, θ) (planners/heading_lattice.py, θ the ground track); False: by the local heading
-term (the rule before 2026-12-13)."""
 APPROACH_TURNS = 3.0
 """Within about this many (air) turn radii of the target the terminal heading term gives way to
 the turn-radius excess of the wind-corrected Dubins time to the target (0 turns it off)."""
@@ -523,6 +523,21 @@ class SkytetherHorizon:
                 out[:, j] = wanted[i][2:]
         return out, [j for j in range(ZONE_SLOTS) if slots[j] != old[j]]
 
+    def _position_value(self, x: float, y: float) -> tuple[float, float, Array]:
+        """The V patch around (x, y): the heading-free guidance's within FLYABLE_FROM_TURNS
+        turn radii of the target, blending into the flyable best direction's further out."""
+        half = self.nlp.half
+        ox, oy, vals = self.guidance.patch(x, y, half, self.stride)
+        if self.field is None or not FLYABLE_POSITION_VALUE:
+            return ox, oy, vals
+        _fx, _fy, fvals = self.field.best_patch(x, y, half, self.stride)
+        knots = np.arange(2 * half + 1) * PATCH_SPACING_M  # rows y, columns x
+        t = self.request.target
+        d = np.hypot(ox + knots[None, :] - t.x_m, oy + knots[:, None] - t.y_m)
+        R = self.request.vehicle.turn_radius_m
+        wf = np.clip((d - FLYABLE_FROM_TURNS * R) / (FLYABLE_BLEND_TURNS * R), 0.0, 1.0)
+        return ox, oy, wf * fvals + (1 - wf) * vals
+
     def _shift(self, arr: Array, k: int, block: int, n_blocks: int) -> Array:
         """Shift stage-ordered data by k blocks, repeating the last block."""
         if k <= 0:
@@ -574,19 +589,7 @@ class SkytetherHorizon:
             rows[-1] -= NXS  # the last stage has no dynamics rows
             lam_g = lam_g.copy()
             lam_g[(rows + np.asarray(changed)[None, :]).ravel()] = 0.0
-        ox, oy, vals = self.guidance.patch(float(x0[0]), float(x0[1]), nlp.half, self.stride)
-        if self.field is not None and FLYABLE_POSITION_VALUE:
-            _fx, _fy, fvals = self.field.best_patch(float(x0[0]), float(x0[1]), nlp.half,
-                                                    self.stride)
-            # knots (rows y, columns x): the flyable value away from the target, the
-            # heading-free one where the approach term prices the turn radius
-            kx = ox + np.arange(vals.shape[1]) * PATCH_SPACING_M
-            ky = oy + np.arange(vals.shape[0]) * PATCH_SPACING_M
-            d = np.hypot(kx[None, :] - self.request.target.x_m,
-                         ky[:, None] - self.request.target.y_m)
-            R = self.request.vehicle.turn_radius_m
-            wf = np.clip((d - FLYABLE_FROM_TURNS * R) / (FLYABLE_BLEND_TURNS * R), 0.0, 1.0)
-            vals = wf * fvals + (1 - wf) * vals
+        ox, oy, vals = self._position_value(float(x0[0]), float(x0[1]))
         hvals = None
         hox = hoy = 0.0
         if self.field is not None:

@@ -153,7 +153,6 @@ class VehicleService:
             return
         with BUILD_LOCK:  # CasADi (trim, linearisation) is not thread-safe
             aircraft = make_aircraft(record.request, self.model, self.controller)
-            geofence = Geofence(record.request)
         # the publisher exists before the aircraft ticks, so no sample (seq 0 on) is dropped
         publisher = self.session.declare_publisher(
             keys.telemetry(record.request.vehicle_id), encoding=JSON
@@ -164,7 +163,7 @@ class VehicleService:
                 return
             self._publishers[mission_id] = publisher
             self.vehicles[mission_id] = SimVehicle(
-                request=record.request, aircraft=aircraft, geofence=geofence
+                request=record.request, aircraft=aircraft, geofence=Geofence(record.request)
             )
             v = self.vehicles[mission_id]
             for plan in (record.last_plan, self.pending_plans.pop(mission_id, None)):
