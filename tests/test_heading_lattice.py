@@ -181,6 +181,24 @@ def test_a_windy_mission_follows_the_flyable_corridor_not_the_heading_free_one()
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 
+def test_the_wind_margin_of_the_guidance_leaves_flyable_gaps_open_near_the_target():
+    """Seed 1, 10 m/s at 60°, Step 1: with the guidance clearance at 8 m + 1.5 s × wind (23 m)
+    the heading-free V that leads the last turn radii closed the diagonal gap the flyable lattice
+    takes: 42.9 s of flight (+10.6 % over the shortest flyable) and 25.2 s of disconnection (+5 %
+    over the flyable envelope). At 0.5 s × wind (13 m): 40.7 s and 23.9 s (+0 %)."""
+    from planners.scenarios import default_mission
+    from planners.trajectory.offline import fly_offline
+    from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
+
+    req = _with(default_mission(1), weights=STEPS[0], wind=PAPER_WIND, preset="skytether")
+    req.planner.solve_budget_s = 5.0
+    m = fly_offline(req).metrics
+    env = flyable_envelope(req)
+    assert m.reached and m.nfz_incursions == 0
+    assert m.flight_time_s <= 1.08 * env.shortest_flight_s
+    assert m.disconnection_time_s <= 1.03 * env.disconnection_at(m.flight_time_s)
+
+
 @given(zx=st.floats(80.0, 320.0), zy=st.floats(80.0, 320.0), zr=st.floats(10.0, 60.0),
        wind=st.floats(0.0, 10.0), towards=st.floats(0.0, 360.0))
 @settings(max_examples=8, deadline=None)
