@@ -41,7 +41,6 @@ from planners.guidance import (
     GuidanceInfeasible,
     Lattice,
     _fill_blocked,
-    _path,
     _rasters,
     ground_speed,
     weight_sweep,
@@ -290,18 +289,21 @@ class HeadingField:
     def __init__(self, request: MissionRequest, weights: ObjectiveWeights, *,
                  spacing_m: float = 10.0, margin_m: float = 4.0, keep_route: bool = False
                  ) -> None:
+        """``keep_route`` also keeps V(x, y, θ_u) itself (for :meth:`value_at`)."""
         self.request = request
         self.weights = weights
         lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m)
         self.lattice = lat
         t = request.target
         goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)
-        dist, nxt, src = dijkstra(
+        dist, nxt, _src = dijkstra(
             lat.matrix(weights.w_target, weights.w_connectivity, True), indices=goals,
             min_only=True, return_predecessors=True)
-        # next state towards the target and the goal reached, per state (1.3 MB a mission),
-        # and V itself (0.65 MB): kept only for plots and diagnostics
-        self._route = (nxt, src) if keep_route else None
+        # the next state towards the target, per state, for the NLP's route candidate: coded
+        # in 16 bits as the node offset (≤ MAX_CELLS each way) and the direction, 0.33 MB a
+        # mission (NO_NEXT at a goal or where no flyable way on exists)
+        self._next = _next_codes(nxt, lat.nx)
+        # V itself (0.65 MB): kept only for plots and diagnostics
         v = dist.reshape(lat.ny, lat.nx, NK)
         self.loop_cost = (weights.w_target + weights.w_connectivity) * 2 * (
             2 * math.pi * request.vehicle.turn_radius_m / request.vehicle.airspeed_m_s)
@@ -321,18 +323,47 @@ class HeadingField:
         self.excess = excess.astype(np.float32)
         """H(x, y, θ_u) = V − min_θ V (≤ the cap), least over EXCESS_SMOOTH_NODES² nodes."""
 
+    def next_state(self, state: int) -> int:
+        """The next lattice state towards the target from ``state`` (−1: none)."""
+        code = int(self._next[state])
+        if code == NO_NEXT:
+            return -1
+        k2, cell = code % NK, code // NK
+        span = 2 * MAX_CELLS + 1
+        dj, di = cell // span - MAX_CELLS, cell % span - MAX_CELLS
+        return (state // NK + dj * self.lattice.nx + di) * NK + k2
+
+    def _walk(self, state: int) -> list[int]:
+        """States from ``state`` to a goal along :meth:`next_state` ([] if none is reached)."""
+        out = [state]
+        nxt = self.next_state(state)
+        while nxt >= 0 and len(out) <= self._next.size:
+            out.append(nxt)
+            nxt = self.next_state(nxt)
+        return out if len(out) >= 2 else []
+
     def route_xy(self) -> tuple[Array, Array]:
         """The lattice route from the start state (nearest node and track) to the target: node
-        positions (empty arrays if the start state has no flyable way on); needs
-        ``keep_route``."""
-        if self._route is None:
-            raise ValueError("HeadingField(keep_route=True) keeps the route")
-        nxt, goal_of = self._route
-        start = self.lattice.start_state(self.request)
-        nodes = _path(nxt, start, int(goal_of[start]), forward=False)
-        if len(nodes) < 2:
+        positions (empty arrays if the start state has no flyable way on)."""
+        states = self._walk(self.lattice.start_state(self.request))
+        if not states:
             return np.zeros(0), np.zeros(0)
-        return self.lattice.xy(np.asarray(nodes) // NK)
+        return self.lattice.xy(np.asarray(states) // NK)
+
+    def route_from(self, x_m: float, y_m: float, track_rad: float
+                   ) -> tuple[Array, Array] | None:
+        """The lattice route from the free node nearest (x, y), leaving in the lattice direction
+        nearest the ground track ``track_rad`` that has a flyable way on (of the three
+        nearest): (x, y) then the route's node positions to the target; None if none does."""
+        lat = self.lattice
+        node = lat.nearest_free(x_m, y_m)
+        off = np.abs((THETA - track_rad + math.pi) % (2 * math.pi) - math.pi)
+        for k in np.argsort(off)[:3]:
+            states = self._walk(node * NK + int(k))
+            if states:
+                px, py = lat.xy(np.asarray(states) // NK)
+                return np.concatenate([[x_m], px]), np.concatenate([[y_m], py])
+        return None
 
     def excess_patch(self, cx: float, cy: float, half: int, step: int
                      ) -> tuple[float, float, Array]:
@@ -358,6 +389,25 @@ class HeadingField:
         n = lat.index(x_m, y_m)
         u = round(track_rad / (2 * math.pi / UNIFORM_HEADINGS)) % UNIFORM_HEADINGS
         return float(self.value[n // lat.nx, n % lat.nx, u])
+
+
+NO_NEXT = np.iinfo(np.uint16).max
+
+
+def _next_codes(nxt: NDArray[np.int32], nx: int) -> NDArray[np.uint16]:
+    """Dijkstra's successor states (negative: none) as 16-bit codes: ((dj + C)·(2C + 1) + di + C)
+    · NK + k', C = MAX_CELLS, for a move of (di, dj) nodes ending in direction k'."""
+    s = np.arange(nxt.size)
+    ok = nxt >= 0
+    n0, n1 = s[ok] // NK, nxt[ok].astype(np.int64) // NK
+    di = n1 % nx - n0 % nx
+    dj = n1 // nx - n0 // nx
+    if np.abs(di).max(initial=0) > MAX_CELLS or np.abs(dj).max(initial=0) > MAX_CELLS:
+        raise ValueError("a lattice move longer than MAX_CELLS")
+    codes = np.full(nxt.size, NO_NEXT, dtype=np.uint16)
+    span = 2 * MAX_CELLS + 1
+    codes[ok] = ((dj + MAX_CELLS) * span + di + MAX_CELLS) * NK + nxt[ok] % NK
+    return codes
 
 
 def _capped(v: Array, cap: float, step_cost: float) -> Array:

@@ -36,7 +36,9 @@ from planners.guidance import Guidance
 from planners.heading_lattice import UNIFORM_HEADINGS, HeadingField
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
 from planners.trajectory.model import bspline3, rk4
+from planners.trajectory.route_guess import pursue
 from schemas.mission import MissionRequest
+from simulator.lateral import LateralParams, LateralState
 
 NODE_STEP_S = 0.25
 HORIZON_FACTOR = 1.0
@@ -72,6 +74,13 @@ DUBINS_CELL_M = 7.5
 DUBINS_EXTENT_TURNS = 5.0
 DUBINS_SMOOTH_M = 7.5
 ZONE_SLOTS = 8
+ROUTE_CANDIDATE = True
+"""Every ROUTE_EVERY-th solve beyond ROUTE_FROM_TURNS turn radii of the target, a second solve
+from a guess that pursues the flyable lattice's route from the current state; kept when its
+objective is lower by ROUTE_GAIN (a warm start otherwise stays in the corridor it chose)."""
+ROUTE_EVERY = 4
+ROUTE_FROM_TURNS = 4.0
+ROUTE_GAIN = 0.05
 PATCH_SPACING_M = 20.0
 HEADING_PATCH_SPACING_M = 40.0
 """Knot spacing of the heading field's patch (a multiple of the lattice spacing)."""
@@ -492,6 +501,10 @@ class SkytetherHorizon:
         """Consecutive failed or rejected solves (the next solve is then a cold one)."""
         self._slot_zone = [-1] * ZONE_SLOTS
         """The map zone index held by each zone slot (−1: empty)."""
+        self.solves = 0
+        self.route_tried = 0
+        self.route_taken = 0
+        """Route candidates solved, and kept (ROUTE_CANDIDATE)."""
 
     def zone_slots(self, x: float, y: float) -> tuple[Array, list[int]]:
         """The K zones the horizon can reach, nearest first, in *stable* slots: rows x, y,
@@ -603,7 +616,45 @@ class SkytetherHorizon:
         cold = self.failures > 0
         res, z, lg, lx = nlp.solve(p, u_prev, guess, None if cold else lam_g,
                                    None if cold else lam_x, cold=cold)
+        self.solves += 1
+        if self._route_due(x0):
+            res, z, lg, lx = self._route_candidate(x0, p, u_prev, (res, z, lg, lx))
         if res.success:
             self.failures = 0
             self._z, self._lam_g, self._lam_x, self._t0 = z, lg, lx, t_s
         return res
+
+    def _route_due(self, x0: Array) -> bool:
+        if self.field is None or not ROUTE_CANDIDATE or (self.solves - 1) % ROUTE_EVERY:
+            return False
+        t = self.request.target
+        far = ROUTE_FROM_TURNS * self.request.vehicle.turn_radius_m
+        return math.hypot(float(x0[0]) - t.x_m, float(x0[1]) - t.y_m) >= far
+
+    def _route_candidate(self, x0: Array, p: Array, u_prev: float,
+                         warm: tuple[HorizonSolution, Array, Array, Array]
+                         ) -> tuple[HorizonSolution, Array, Array, Array]:
+        """The better of the warm solve and a solve from a guess along the flyable route from
+        the current state (same parameters, so the objectives compare); solve times add up."""
+        assert self.field is not None
+        nlp = self.nlp
+        wind = self.request.wind.components_m_s
+        track = math.atan2(nlp.v * math.sin(x0[2]) + wind[1], nlp.v * math.cos(x0[2]) + wind[0])
+        route = self.field.route_from(float(x0[0]), float(x0[1]), track)
+        if route is None:
+            return warm
+        veh = self.request.vehicle
+        params = LateralParams(veh.airspeed_m_s, veh.roll_time_constant_s, nlp.phi_max)
+        roll = pursue(LateralState(*map(float, x0)), route[0], route[1], self.M, self.dt,
+                      params, wind)
+        guess = nlp.pack(nlp.simulate(x0, roll, wind), roll, u_prev)
+        self.route_tried += 1
+        cand = nlp.solve(p, u_prev, guess)
+        res, alt = warm[0], cand[0]
+        better = alt.success and (not res.success or (
+            alt.objective is not None and res.objective is not None
+            and alt.objective < res.objective - ROUTE_GAIN))
+        kept, other = (cand, res) if better else (warm, alt)
+        kept[0].solve_ms += other.solve_ms
+        self.route_taken += int(better)
+        return kept
