@@ -146,20 +146,29 @@ def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight
     assert turned < 2.5 * math.pi
 
 
+def fly_sweep_case(seed: int, step: int, windy: bool):
+    """One `benchmarks/sweep.py` case flown offline with a 5 s solve budget (so the figures do
+    not depend on the machine's load): its metrics, the flyable envelope and the planner."""
+    from planners.scenarios import default_mission
+    from planners.trajectory.offline import fly_offline
+    from planners.trajectory.planner import MissionPlanner
+    from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
+
+    req = _with(default_mission(seed), weights=STEPS[step - 1],
+                wind=PAPER_WIND if windy else WindSpec(), preset="skytether")
+    req.planner.solve_budget_s = 5.0
+    planner = MissionPlanner(req)
+    m = fly_offline(req, planner=planner).metrics
+    assert m.reached and m.nfz_incursions == 0
+    return m, flyable_envelope(req), planner
+
+
 def test_a_step3_mission_keeps_the_shortest_flyable_route():
     """Seed 18, no wind, Step 3: with the raw heading excess (single lattice states whose few
     primitives all run into a zone, ~12 s of excess next to 0) a warm solve jumped from the
     gap the lattice routes take to a parallel corridor: +2 % of flight and 49 s of
     disconnection instead of 31. The smoothed excess keeps the route."""
-    from planners.scenarios import default_mission
-    from planners.trajectory.offline import fly_offline
-    from services.cli.plan_cmd import STEPS, _with
-
-    req = _with(default_mission(18), weights=STEPS[2], preset="skytether")
-    req.planner.solve_budget_s = 5.0
-    m = fly_offline(req).metrics
-    env = flyable_envelope(req)
-    assert m.reached and m.nfz_incursions == 0
+    m, env, _planner = fly_sweep_case(18, 3, windy=False)
     assert m.flight_time_s <= 1.02 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
@@ -169,15 +178,7 @@ def test_a_windy_mission_follows_the_flyable_corridor_not_the_heading_free_one()
     whose downwind turns (R_g up to 250 m) the aircraft cannot fly along it: 25.8 s of
     disconnection, 18 % above the flyable envelope. The flyable V away from the target keeps
     it within 15 %."""
-    from planners.scenarios import default_mission
-    from planners.trajectory.offline import fly_offline
-    from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
-
-    req = _with(default_mission(18), weights=STEPS[0], wind=PAPER_WIND, preset="skytether")
-    req.planner.solve_budget_s = 5.0
-    m = fly_offline(req).metrics
-    env = flyable_envelope(req)
-    assert m.reached and m.nfz_incursions == 0
+    m, env, _planner = fly_sweep_case(18, 1, windy=True)
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 
@@ -186,15 +187,7 @@ def test_the_wind_margin_of_the_guidance_leaves_flyable_gaps_open_near_the_targe
     the heading-free V that leads the last turn radii closed the diagonal gap the flyable lattice
     takes: 42.9 s of flight (+10.6 % over the shortest flyable) and 25.2 s of disconnection (+5 %
     over the flyable envelope). At 0.5 s × wind (13 m): 40.7 s and 23.9 s (+0 %)."""
-    from planners.scenarios import default_mission
-    from planners.trajectory.offline import fly_offline
-    from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
-
-    req = _with(default_mission(1), weights=STEPS[0], wind=PAPER_WIND, preset="skytether")
-    req.planner.solve_budget_s = 5.0
-    m = fly_offline(req).metrics
-    env = flyable_envelope(req)
-    assert m.reached and m.nfz_incursions == 0
+    m, env, _planner = fly_sweep_case(1, 1, windy=True)
     assert m.flight_time_s <= 1.08 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.03 * env.disconnection_at(m.flight_time_s)
 

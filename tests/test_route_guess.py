@@ -10,11 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
-from planners.heading_lattice import HeadingField, flyable_envelope
+from planners.heading_lattice import HeadingField
 from planners.trajectory.route_guess import pursue
 from schemas.mission import ObjectiveWeights
 from simulator.lateral import LateralParams, LateralState, rk4_step
 from tests.test_guidance import small
+from tests.test_heading_lattice import fly_sweep_case
 
 PARAMS = LateralParams(23.15, 0.76, math.radians(30.0))
 
@@ -74,17 +75,8 @@ def test_a_mission_the_warm_start_flies_through_the_wrong_corridor():
     flyable envelope (``ROUTE_CANDIDATE = False``). With the route candidate a solve from the
     lattice route's guess wins on the NLP's own objective: 27.3 s (+7.5 %)."""
     import planners.trajectory.skytether_nlp as sn
-    from planners.scenarios import default_mission
-    from planners.trajectory.offline import fly_offline
-    from planners.trajectory.planner import MissionPlanner
-    from services.cli.plan_cmd import STEPS, _with
 
-    req = _with(default_mission(3), weights=STEPS[0], preset="skytether")
-    req.planner.solve_budget_s = 5.0
-    planner = MissionPlanner(req)
-    m = fly_offline(req, planner=planner).metrics
-    env = flyable_envelope(req)
-    assert m.reached and m.nfz_incursions == 0
+    m, env, planner = fly_sweep_case(3, 1, windy=False)
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
     horizon = planner.horizon
     assert isinstance(horizon, sn.SkytetherHorizon)
