@@ -81,3 +81,25 @@ def test_a_mission_the_warm_start_flies_through_the_wrong_corridor():
     horizon = planner.horizon
     assert isinstance(horizon, sn.SkytetherHorizon)
     assert 1 <= horizon.route_taken <= horizon.route_tried < horizon.solves
+
+
+def test_the_candidate_is_solved_only_while_the_warm_solve_left_half_the_budget():
+    """From the default mission's start (far from the target) the first solve has a route
+    candidate; with a budget the warm solve has used half of, it has none."""
+    import planners.trajectory.skytether_nlp as sn
+    from planners.scenarios import default_mission
+    from planners.trajectory.planner import MissionPlanner
+
+    req = default_mission()
+    start = LateralState(req.start.x_m, req.start.y_m, math.radians(req.start.heading_deg))
+    tried = []
+    for budget_s in (req.planner.solve_budget_s, 1e-6):
+        planner = MissionPlanner(req)
+        horizon = planner.horizon
+        assert isinstance(horizon, sn.SkytetherHorizon)
+        horizon.request = horizon.request.model_copy(deep=True)
+        horizon.request.planner.solve_budget_s = budget_s  # the built solver keeps its own
+        out = planner.plan(start, 0.0)
+        assert not out.stats.fallback
+        tried.append(horizon.route_tried)
+    assert tried == [1, 0]

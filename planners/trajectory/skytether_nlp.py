@@ -77,7 +77,8 @@ ZONE_SLOTS = 8
 ROUTE_CANDIDATE = True
 """Every ROUTE_EVERY-th solve beyond ROUTE_FROM_TURNS turn radii of the target, a second solve
 from a guess that pursues the flyable lattice's route from the current state; kept when its
-objective is lower by ROUTE_GAIN (a warm start otherwise stays in the corridor it chose)."""
+objective is lower by ROUTE_GAIN (a warm start otherwise stays in the corridor it chose); not
+when the warm solve took half the solve budget."""
 ROUTE_EVERY = 4
 ROUTE_FROM_TURNS = 4.0
 ROUTE_GAIN = 0.05
@@ -617,7 +618,8 @@ class SkytetherHorizon:
         res, z, lg, lx = nlp.solve(p, u_prev, guess, None if cold else lam_g,
                                    None if cold else lam_x, cold=cold)
         self.solves += 1
-        if self._route_due(x0):
+        # only while the warm solve left half the budget: the two together stay within 1.5 ×
+        if self._route_due(x0) and res.solve_ms < 500.0 * self.request.planner.solve_budget_s:
             res, z, lg, lx = self._route_candidate(x0, p, u_prev, (res, z, lg, lx))
         if res.success:
             self.failures = 0
