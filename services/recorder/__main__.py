@@ -7,6 +7,7 @@ benchmarks and debugging. On exit it prints its statistics as one JSON line.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import logging
 import signal
@@ -16,6 +17,9 @@ from pathlib import Path
 
 from services.bus.session import open_client
 from services.recorder.run import run_recorder
+
+STOP_REPORT_S = 10.0
+"""After a stop signal, stacks are dumped if the recorder is still running this long."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,8 +42,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --out: cannot create {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        # a stop that hangs (once in CI, 2026-12-13: no exit 20 s after SIGTERM) prints every
+        # thread's stack to stderr, so the next one says where
+        faulthandler.dump_traceback_later(STOP_REPORT_S, exit=False)
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_signal)
     session = open_client(args.connect)
     try:
         stats = run_recorder(session, Path(args.out), args.max_mb, args.instance, stop,
