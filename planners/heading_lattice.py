@@ -73,6 +73,17 @@ whose few primitives all run into a zone) are not the broad penalty H is for."""
 """V is resampled to this many uniform track directions for the NLP's periodic spline."""
 
 
+def ground_track(psi_rad: float, airspeed: float, wind_x: float, wind_y: float) -> float:
+    """The ground track of air heading ψ under the steady wind (eq. 28)."""
+    return math.atan2(airspeed * math.sin(psi_rad) + wind_y,
+                      airspeed * math.cos(psi_rad) + wind_x)
+
+
+def direction_offsets(track_rad: float) -> Array:
+    """|θ_k − track| of the NK lattice directions, wrapped to [0, π]."""
+    return np.abs((THETA - track_rad + math.pi) % (2 * math.pi) - math.pi)
+
+
 def ground_turn_radius(theta: Array, airspeed: float, bank_rad: float, wind_x: float,
                        wind_y: float) -> Array:
     """R_g(θ): the tightest ground-track radius at track θ (module docstring)."""
@@ -186,11 +197,9 @@ class HeadingLattice(Lattice):
         """The free node nearest the start, with the lattice direction nearest its ground
         track (the air heading plus the wind, eq. 28)."""
         s = request.start
-        v = request.vehicle.airspeed_m_s
-        wx, wy = request.wind.components_m_s
-        psi = math.radians(s.heading_deg)
-        track = math.atan2(v * math.sin(psi) + wy, v * math.cos(psi) + wx)
-        k = int(np.argmin(np.abs((THETA - track + math.pi) % (2 * math.pi) - math.pi)))
+        track = ground_track(math.radians(s.heading_deg), request.vehicle.airspeed_m_s,
+                             *request.wind.components_m_s)
+        k = int(np.argmin(direction_offsets(track)))
         return self.nearest_free(s.x_m, s.y_m) * NK + k
 
     def goal_states(self, x_m: float, y_m: float, radius_m: float) -> NDArray[np.int64]:
@@ -357,8 +366,7 @@ class HeadingField:
         nearest): (x, y) then the route's node positions to the target; None if none does."""
         lat = self.lattice
         node = lat.nearest_free(x_m, y_m)
-        off = np.abs((THETA - track_rad + math.pi) % (2 * math.pi) - math.pi)
-        for k in np.argsort(off)[:3]:
+        for k in np.argsort(direction_offsets(track_rad))[:3]:
             states = self._walk(node * NK + int(k))
             if states:
                 px, py = lat.xy(np.asarray(states) // NK)

@@ -21,14 +21,6 @@ SEARCH_M = 40.0
 """How far along the route the nearest point is sought after each step."""
 
 
-def _point_at(px: Array, py: Array, s_cum: Array, s: float) -> tuple[float, float]:
-    s = min(max(s, 0.0), float(s_cum[-1]))
-    i = min(int(np.searchsorted(s_cum, s, side="right")) - 1, px.size - 2)
-    seg = float(s_cum[i + 1] - s_cum[i])
-    u = 0.0 if seg <= 0.0 else (s - float(s_cum[i])) / seg
-    return float(px[i] + u * (px[i + 1] - px[i])), float(py[i] + u * (py[i + 1] - py[i]))
-
-
 def pursue(state: LateralState, route_x: Array, route_y: Array, steps: int, dt_s: float,
            params: LateralParams, wind: tuple[float, float],
            lookahead_m: float = LOOKAHEAD_M) -> Array:
@@ -39,6 +31,7 @@ def pursue(state: LateralState, route_x: Array, route_y: Array, steps: int, dt_s
     (eq. 26 with K = 1), saturated at the bank limit."""
     if route_x.size < 2:
         raise ValueError("a route needs two points")
+    # the route by arc length s (np.interp holds the ends beyond them)
     s_cum = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(route_x), np.diff(route_y)))])
     v, lim = params.airspeed_m_s, params.bank_limit_rad
     wx, wy = wind
@@ -46,10 +39,13 @@ def pursue(state: LateralState, route_x: Array, route_y: Array, steps: int, dt_s
     s_along = 0.0
     probe = np.linspace(0.0, SEARCH_M, 21)
     for k in range(steps):
-        pts = [_point_at(route_x, route_y, s_cum, s_along + d) for d in probe]
-        d2 = [(qx - state.x_m) ** 2 + (qy - state.y_m) ** 2 for qx, qy in pts]
+        s = s_along + probe
+        d2 = ((np.interp(s, s_cum, route_x) - state.x_m) ** 2
+              + (np.interp(s, s_cum, route_y) - state.y_m) ** 2)
         s_along += float(probe[int(np.argmin(d2))])
-        tx, ty = _point_at(route_x, route_y, s_cum, s_along + lookahead_m)
+        s_look = s_along + lookahead_m
+        tx = float(np.interp(s_look, s_cum, route_x))
+        ty = float(np.interp(s_look, s_cum, route_y))
         vgx, vgy = v * math.cos(state.psi_rad) + wx, v * math.sin(state.psi_rad) + wy
         vg = math.hypot(vgx, vgy)
         eta = math.atan2(ty - state.y_m, tx - state.x_m) - math.atan2(vgy, vgx)

@@ -33,7 +33,7 @@ from scipy.ndimage import gaussian_filter, minimum_filter
 
 from planners.cache import LruCache
 from planners.guidance import Guidance
-from planners.heading_lattice import UNIFORM_HEADINGS, HeadingField
+from planners.heading_lattice import UNIFORM_HEADINGS, HeadingField, ground_track
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
 from planners.trajectory.model import bspline3, rk4
 from planners.trajectory.route_guess import pursue
@@ -641,7 +641,7 @@ class SkytetherHorizon:
         assert self.field is not None
         nlp = self.nlp
         wind = self.request.wind.components_m_s
-        track = math.atan2(nlp.v * math.sin(x0[2]) + wind[1], nlp.v * math.cos(x0[2]) + wind[0])
+        track = ground_track(float(x0[2]), nlp.v, *wind)
         route = self.field.route_from(float(x0[0]), float(x0[1]), track)
         if route is None:
             return warm
