@@ -12,9 +12,10 @@ augmented state (like the paper's J, eq. 30), A_{k+1} = A_k (1 − σ_arrive(p_{
 zero once the horizon passes within the arrival radius, so reaching the target inside the horizon
 ends all further cost (the terminal approach flies through the target instead of ending the
 horizon near it); V is the guidance cost-to-go, a cubic B-spline patch around the aircraft
-(parameters). H prices the heading V ignores: far from the target a local proxy (the heading
-term), within a few turn radii of it and with a clear line of sight the turn-radius excess of the
-wind-corrected Dubins time to the target (the terminal approach, see ``intercept_time``).
+(parameters). H prices the heading V ignores: the flyable lattice's heading excess H_θ (or, without
+it, a local proxy, the heading term); optionally (``APPROACH_TURNS``, off since 2026-12-13) within
+a few turn radii of the target the turn-radius excess of the wind-corrected Dubins time to it
+(see ``intercept_time``).
 No-fly zones (eq. 50) are hard constraints for the K zones the horizon can reach (fixed slots,
 parameters); the area (eq. 49, the §4 rectangle) is a soft quadratic penalty until arrival; a
 small rate penalty on φ_cmd (eq. 36's R) uses the previous command as a state, so the problem
@@ -54,13 +55,15 @@ FLYABLE_POSITION_VALUE = True
 direction (min_θ of the heading lattice's), not the heading-free guidance's, whose corridors in
 strong wind need turns the aircraft cannot fly (docs/formulation.md, planner §3)."""
 FLYABLE_FROM_TURNS = 3.0
-"""Within this many (air) turn radii of the target V stays the heading-free one, where the
-approach term prices the turn radius (the flyable V there sent two windy approaches round)."""
+"""Within this many (air) turn radii of the target V stays the heading-free one (the flyable V
+there sent two windy approaches round, with the approach term on; H_θ prices the heading)."""
 FLYABLE_BLEND_TURNS = 1.0
 """... and blends linearly into the flyable V over this many turn radii further out."""
-APPROACH_TURNS = 3.0
+APPROACH_TURNS = 0.0
 """Within about this many (air) turn radii of the target the terminal heading term gives way to
-the turn-radius excess of the wind-corrected Dubins time to the target (0 turns it off)."""
+the turn-radius excess of the wind-corrected Dubins time to the target; 0: off, the default
+since 2026-12-13 (3.0 before): with the flyable heading excess H_θ it no longer added anything
+but a wider approach round zones beside the target (docs/formulation.md, planner §2)."""
 APPROACH_BLEND_TURNS = 0.75
 """Width of that hand-over (turn radii)."""
 SIGHT_MARGIN_M = 10.0
