@@ -4,7 +4,6 @@ the MissionRecord queryable, write MCAP until ``stop`` is set."""
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from pathlib import Path
@@ -28,11 +27,15 @@ LOOKUP_TRIES = 5
 
 
 class _Lookups:
-    """Asks ``skytether/v1/missions/{id}`` for the request of each new mission, with retries."""
+    """Asks ``skytether/v1/missions/{id}`` for the request of each new mission, with retries.
+
+    Replies come through a FIFO channel per query, read by the recorder's loop: no Python
+    callback runs on Zenoh's threads, so closing the session never waits on one (a class of
+    close-time deadlocks of zenoh-python, cf. its issue #434)."""
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
-        self.replies: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self.pending: list[Any] = []
         self.due: dict[str, tuple[float, int]] = {}
 
     def ask(self, mission_id: str) -> None:
@@ -42,22 +45,31 @@ class _Lookups:
             log.warning("mission %s: no MissionRecord after %d queries", mission_id, tries)
             return
         self.due[mission_id] = (time.monotonic() + LOOKUP_RETRY_S, tries + 1)
-
-        def on_reply(reply: Any) -> None:
-            if reply.ok is not None:
-                self.replies.put(reply.ok.payload.to_bytes())
-
         try:
-            self.session.get(keys.mission(mission_id), on_reply, timeout=LOOKUP_TIMEOUT_S)
+            self.pending.append(self.session.get(
+                keys.mission(mission_id), zenoh.handlers.FifoChannel(4), timeout=LOOKUP_TIMEOUT_S))
         except zenoh.ZError as exc:  # session closing
             log.debug("lookup of %s failed: %s", mission_id, exc)
 
+    def _replies(self) -> list[bytes]:
+        out: list[bytes] = []
+        still: list[Any] = []
+        for replies in self.pending:
+            while True:
+                try:
+                    reply = replies.try_recv()
+                except zenoh.ZError:  # the query is over and its replies read
+                    break
+                if reply is None:
+                    still.append(replies)
+                    break
+                if reply.ok is not None:
+                    out.append(reply.ok.payload.to_bytes())
+        self.pending = still
+        return out
+
     def service(self, rec: Recorder) -> None:
-        while True:
-            try:
-                data = self.replies.get_nowait()
-            except queue.Empty:
-                break
+        for data in self._replies():
             try:
                 record = MissionRecord.model_validate_json(data)
             except ValidationError:
