@@ -146,16 +146,17 @@ def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight
     assert turned < 2.5 * math.pi
 
 
-def fly_sweep_case(seed: int, step: int, windy: bool):
-    """One `benchmarks/sweep.py` case flown offline with a 5 s solve budget (so the figures do
-    not depend on the machine's load): its metrics, the flyable envelope and the planner."""
+def fly_sweep_case(seed: int, step: int, windy: bool, wind: WindSpec | None = None):
+    """One `benchmarks/sweep.py` case (or, with ``wind``, the same map and step in that wind)
+    flown offline with a 5 s solve budget (so the figures do not depend on the machine's
+    load): its metrics, the flyable envelope and the planner."""
     from planners.scenarios import default_mission
     from planners.trajectory.offline import fly_offline
     from planners.trajectory.planner import MissionPlanner
     from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
 
     req = _with(default_mission(seed), weights=STEPS[step - 1],
-                wind=PAPER_WIND if windy else WindSpec(), preset="skytether")
+                wind=wind or (PAPER_WIND if windy else WindSpec()), preset="skytether")
     req.planner.solve_budget_s = 5.0
     planner = MissionPlanner(req)
     m = fly_offline(req, planner=planner).metrics
@@ -202,6 +203,17 @@ def test_a_time_first_approach_passes_a_zone_beside_the_target_as_the_flyable_ro
     m, env, _planner = fly_sweep_case(15, 3, windy=True)
     assert m.flight_time_s <= 1.006 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
+
+
+def test_a_crosswind_approach_does_not_circle_the_target():
+    """Seed 6, 10 m/s towards 330°, Step 3 (a wind the sweep does not fly): with the Dubins
+    approach term on, the approach circled beside the target, 152 s of flight (10.7 s outside
+    the area) against a shortest flyable route of 53.5 s; without it 53.4 s. Four more such
+    loops in the 160 flights of that check (docs/benchmarks.md, "Approach term off")."""
+    m, env, _planner = fly_sweep_case(6, 3, windy=True,
+                                      wind=WindSpec(speed_m_s=10.0, towards_deg=330.0))
+    assert m.flight_time_s <= 1.05 * env.shortest_flight_s
+    assert m.outside_area_s == 0.0
 
 
 @given(zx=st.floats(80.0, 320.0), zy=st.floats(80.0, 320.0), zr=st.floats(10.0, 60.0),
