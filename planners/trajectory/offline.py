@@ -14,12 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planners.escape import lateral_params
 from planners.metrics import mission_metrics
 from planners.trajectory.base import Array
 from planners.trajectory.planner import MissionPlanner
 from schemas.messages import MissionMetrics, SolveStats
 from schemas.mission import MissionRequest
-from simulator.lateral import LateralParams, LateralState, rk4_step
+from simulator.lateral import LateralState, rk4_step
 
 SIM_STEP_S = 0.01
 
@@ -52,9 +53,7 @@ def fly_offline(request: MissionRequest,
                 planner: MissionPlanner | None = None) -> OfflineRun:
     """Fly one mission; ``progress(t_s, remaining_m)`` is called after every replan."""
     planner = planner or MissionPlanner(request)
-    veh = request.vehicle
-    params = LateralParams(veh.airspeed_m_s, veh.roll_time_constant_s,
-                           math.radians(veh.bank_limit_deg))
+    params = lateral_params(request)
     wx, wy = request.wind.components_m_s
     ps = request.planner
     tx, ty, r_arr = request.target.x_m, request.target.y_m, ps.arrival_radius_m

@@ -33,13 +33,14 @@ import numpy as np
 from scipy.ndimage import gaussian_filter, minimum_filter
 
 from planners.cache import LruCache
+from planners.escape import lateral_params
 from planners.guidance import Guidance
 from planners.heading_lattice import UNIFORM_HEADINGS, HeadingField, ground_track
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
 from planners.trajectory.model import bspline3, rk4
 from planners.trajectory.route_guess import pursue
 from schemas.mission import MissionRequest
-from simulator.lateral import LateralParams, LateralState
+from simulator.lateral import LateralState
 
 NODE_STEP_S = 0.25
 HORIZON_FACTOR = 1.0
@@ -505,6 +506,8 @@ class SkytetherHorizon:
         """Consecutive failed or rejected solves (the next solve is then a cold one)."""
         self._slot_zone = [-1] * ZONE_SLOTS
         """The map zone index held by each zone slot (−1: empty)."""
+        self.lateral = lateral_params(request)
+        """The lateral model's parameters the route candidate's pursuit rolls out (eq. 24, 48)."""
         self.solves = 0
         self.route_tried = 0
         self.route_taken = 0
@@ -648,10 +651,8 @@ class SkytetherHorizon:
         route = self.field.route_from(float(x0[0]), float(x0[1]), track)
         if route is None:
             return warm
-        veh = self.request.vehicle
-        params = LateralParams(veh.airspeed_m_s, veh.roll_time_constant_s, nlp.phi_max)
         roll = pursue(LateralState(*map(float, x0)), route[0], route[1], self.M, self.dt,
-                      params, wind)
+                      self.lateral, wind)
         guess = nlp.pack(nlp.simulate(x0, roll, wind), roll, u_prev)
         self.route_tried += 1
         cand = nlp.solve(p, u_prev, guess)
