@@ -435,9 +435,10 @@ class Envelope:
         return float(self.hull_t.min())
 
     def disconnection_at(self, flight_time_s: float) -> float:
-        """Least disconnection for a flight-time budget. Below the lattice's shortest route the
-        value at the shortest route is returned: lattice routes are ~1 % longer than the
-        continuous shortest path (16 headings), so a flown path can be slightly shorter."""
+        """Least disconnection for a flight-time budget. Below the shortest point the value at
+        it is returned: lattice routes are ~1 % longer than the continuous shortest path (16
+        headings), so a flown path can be slightly shorter. (The flyable envelope's shortest
+        point is the continuous least-time flight, planners/min_time.py.)"""
         return float(np.interp(flight_time_s, self.hull_t, self.hull_d))
 
 

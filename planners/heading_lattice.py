@@ -38,14 +38,18 @@ from planners.guidance import (
     OFFSETS,
     SAMPLE_M,
     Envelope,
+    EnvelopePoint,
     GuidanceInfeasible,
     Lattice,
     _fill_blocked,
+    _lower_hull,
+    _path,
     _rasters,
     ground_speed,
     weight_sweep,
 )
 from planners.guidance import RASTER_M as _RASTER_M
+from planners.min_time import MinTimeFlight, fly_min_time
 from schemas.mission import MissionRequest, ObjectiveWeights
 
 Array = NDArray[np.float64]
@@ -439,11 +443,10 @@ def _uniform(v: Array) -> Array:
     return np.asarray(vv[:, :, k] * (1 - f) + vv[:, :, k + 1] * f)
 
 
-def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m: float = 10.0,
-                     margin_m: float = 2.0) -> Envelope:
-    """The flyable trade-off from the start state (position and track): for each weight, the
-    optimal lattice path's (flight, disconnection) time, and their lower convex hull. Turns at
-    the full bank limit (a physical limit, not the guidance's 80 %)."""
+def _flyable_start(request: MissionRequest, spacing_m: float, margin_m: float
+                   ) -> tuple[HeadingLattice, int, NDArray[np.int64], float]:
+    """The full-bank lattice, the start state, the goal states and the time from the true start
+    to the start node."""
     lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m,
                                 bank_fraction=1.0)
     start = lat.start_state(request)
@@ -460,11 +463,45 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
     for dk in (0, 1, -1, 2, -2):
         start = node0 + (k0 + dk) % NK
         if np.isfinite(dijkstra(reach, indices=start)[goals]).any():
-            break
-    else:
-        raise GuidanceInfeasible("target: no flyable route from the start state")
-    return weight_sweep(lat, start, goals, extra, n_weights,
-                        "target: no flyable route from the start state")
+            return lat, start, goals, extra
+    raise GuidanceInfeasible("target: no flyable route from the start state")
+
+
+def _least_time(request: MissionRequest, lat: HeadingLattice, start: int,
+                goals: NDArray[np.int64], extra: float) -> MinTimeFlight | None:
+    """planners/min_time from the lattice's shortest route (which fixes the side of each
+    zone)."""
+    dist, pred = dijkstra(lat.matrix(1.0, 1e-4), indices=start, return_predecessors=True)
+    goal = int(goals[np.argmin(dist[goals])])
+    px, py = lat.xy(np.asarray(_path(pred, start, goal, forward=True)) // NK)
+    return fly_min_time(request, px, py, float(dist[goal]) + extra)
+
+
+def least_time_flight(request: MissionRequest, *, spacing_m: float = 10.0,
+                      margin_m: float = 2.0) -> MinTimeFlight | None:
+    """The continuous least-time flight to the arrival disc (None if its solve fails)."""
+    return _least_time(request, *_flyable_start(request, spacing_m, margin_m))
+
+
+def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m: float = 10.0,
+                     margin_m: float = 2.0, least_time: bool = True) -> Envelope:
+    """The flyable trade-off from the start state (position and track): for each weight, the
+    optimal lattice path's (flight, disconnection) time, and their lower convex hull. Turns at
+    the full bank limit (a physical limit, not the guidance's 80 %). With ``least_time`` the
+    continuous least-time flight (:func:`least_time_flight`) joins the points: the lattice's
+    shortest route is 0.1–3 % slower than the aircraft can fly (docs/formulation.md, planner
+    §3)."""
+    lat, start, goals, extra = _flyable_start(request, spacing_m, margin_m)
+    env = weight_sweep(lat, start, goals, extra, n_weights,
+                       "target: no flyable route from the start state")
+    best = _least_time(request, lat, start, goals, extra) if least_time else None
+    if best is None:
+        return env
+    m = best.metrics
+    pts = [*env.points, EnvelopePoint(1.0, m.flight_time_s, m.disconnection_time_s,
+                                      m.longest_outage_s)]
+    hull_t, hull_d = _lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
+    return Envelope(pts, hull_t, hull_d)
 
 
 __all__ = [
@@ -473,5 +510,6 @@ __all__ = [
     "build_heading_lattice",
     "flyable_envelope",
     "ground_turn_radius",
+    "least_time_flight",
     "primitives",
 ]

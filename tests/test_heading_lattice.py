@@ -186,9 +186,10 @@ def test_a_windy_mission_follows_the_flyable_corridor_not_the_heading_free_one()
 def test_the_wind_margin_of_the_guidance_leaves_flyable_gaps_open_near_the_target():
     """Seed 1, 10 m/s at 60°, Step 2: with the guidance clearance at 8 m + 1.5 s × wind (23 m)
     the heading-free V that leads the last turn radii closes the diagonal gap the flyable lattice
-    takes: 42.6 s of flight (+9.7 % over the shortest flyable) and 25.3 s of disconnection
-    (+5.6 % over the flyable envelope). At 0.5 s × wind (13 m): 40.4 s (+4.2 %) and 24.0 s
-    (−1.5 %). (Step 1 was this test's case while the approach term was on: 42.9 → 40.7 s.)"""
+    takes: 42.6 s of flight (+9.7 % over the lattice's shortest route, 38.81 s) and 25.3 s of
+    disconnection (+5.6 % over the lattice envelope). At 0.5 s × wind (13 m): 40.4 s (+4.2 %;
+    +4.8 % over the least-time flight, 38.58 s) and 24.0 s (−1.5 %). (Step 1 was this test's
+    case while the approach term was on: 42.9 → 40.7 s.)"""
     m, env, _planner = fly_sweep_case(1, 2, windy=True)
     assert m.flight_time_s <= 1.07 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.03 * env.disconnection_at(m.flight_time_s)
@@ -198,10 +199,11 @@ def test_a_time_first_approach_passes_a_zone_beside_the_target_as_the_flyable_ro
     """Seed 15, 10 m/s at 60°, Step 3: the target has a zone 90 m from it that the flyable route
     passes 5.5 m from. With the Dubins approach term on (``APPROACH_TURNS = 3``) the plan kept
     its line of sight to the target clear of the zone and swung 35 m wide: 39.75 s of flight
-    (+1.3 % over the shortest flyable) and 30.6 s of disconnection (+16 % over the flyable
-    envelope). Without it (the default): 39.34 s (+0.2 %) and 30.1 s (+10.5 %)."""
+    (+1.3 % over the lattice's shortest route, +2.2 % over the least-time flight, 38.88 s) and
+    30.6 s of disconnection (+16 % over the lattice envelope). Without it (the default):
+    39.34 s (+0.2 %; +1.2 % over the least-time flight) and 30.1 s (+10.5 %)."""
     m, env, _planner = fly_sweep_case(15, 3, windy=True)
-    assert m.flight_time_s <= 1.006 * env.shortest_flight_s
+    assert m.flight_time_s <= 1.015 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 
