@@ -188,8 +188,9 @@ def test_the_wind_margin_of_the_guidance_leaves_flyable_gaps_open_near_the_targe
     the heading-free V that leads the last turn radii closes the diagonal gap the flyable lattice
     takes: 42.6 s of flight (+9.7 % over the lattice's shortest route, 38.81 s) and 25.3 s of
     disconnection (+5.6 % over the lattice envelope). At 0.5 s × wind (13 m): 40.4 s (+4.2 %;
-    +4.8 % over the least-time flight, 38.58 s) and 24.0 s (−1.5 %). (Step 1 was this test's
-    case while the approach term was on: 42.9 → 40.7 s.)"""
+    +4.8 % over the least-time flight, 38.58 s) and 24.0 s (−1.5 %); at 0.25 s × wind (10.5 m,
+    the default since the least-time envelope) the same. (Step 1 was this test's case while the
+    approach term was on: 42.9 → 40.7 s.)"""
     m, env, _planner = fly_sweep_case(1, 2, windy=True)
     assert m.flight_time_s <= 1.07 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.03 * env.disconnection_at(m.flight_time_s)
@@ -204,6 +205,17 @@ def test_a_time_first_approach_passes_a_zone_beside_the_target_as_the_flyable_ro
     39.34 s (+0.2 %; +1.2 % over the least-time flight) and 30.1 s (+10.5 %)."""
     m, env, _planner = fly_sweep_case(15, 3, windy=True)
     assert m.flight_time_s <= 1.015 * env.shortest_flight_s
+    assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
+
+
+def test_a_time_first_flight_passes_a_zone_on_its_route_as_closely_as_the_least_time_one():
+    """Seed 13, 10 m/s at 60°, Step 3: the least-time flight (38.69 s, 30.8 s disconnected)
+    passes a zone 290 m before the target ~12 m from its edge, inside a station's coverage. With
+    the guidance clearance at 8 m + 0.5 s × wind the heading-free V there kept the plan ~40 m
+    off: 38.99 s and 34.0 s, 15.5 % above the envelope; at 0.25 s × wind 38.94 s and 33.3 s
+    (+12.2 %)."""
+    m, env, _planner = fly_sweep_case(13, 3, windy=True)
+    assert m.flight_time_s <= 1.02 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 

@@ -23,11 +23,12 @@ from schemas.mission import MissionRequest
 from simulator.lateral import LateralState
 
 GUIDANCE_MARGIN_M = 8.0
-GUIDANCE_MARGIN_PER_WIND_S = 0.5
+GUIDANCE_MARGIN_PER_WIND_S = 0.25
 """Guidance clearance grows with the wind (m per m/s): downwind the ground turn radius grows from
 ~95 m to ~190 m at 10 m/s, so narrow lattice gaps a point mass can use are not flyable. 0.5 since
-the flyable V prices turns away from the target (1.5 closed diagonal gaps near it; 0 looped once:
-docs/formulation.md, planner §3)."""
+the flyable V prices turns away from the target (1.5 closed diagonal gaps near it; 0 looped once),
+0.25 since the least-time envelope showed time-first flights passing zones near the target wider
+than needed (docs/formulation.md, planner §3)."""
 HEADING_MARGIN_M = 2.0
 """Clearance of the heading lattice's primitives beyond r_area + r_uav (turn radii are built in,
 so no wind allowance)."""
