@@ -420,6 +420,9 @@ class EnvelopePoint:
     flight_time_s: float
     disconnection_time_s: float
     longest_outage_s: float
+    source: str = "lattice"
+    """``lattice``: an optimal lattice route; ``least_time``: the continuous least-time flight
+    (planners/min_time.py)."""
 
 
 @dataclass

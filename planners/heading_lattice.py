@@ -499,7 +499,7 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
         return env
     m = best.metrics
     pts = [*env.points, EnvelopePoint(1.0, m.flight_time_s, m.disconnection_time_s,
-                                      m.longest_outage_s)]
+                                      m.longest_outage_s, source="least_time")]
     hull_t, hull_d = _lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
     return Envelope(pts, hull_t, hull_d)
 

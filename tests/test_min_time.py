@@ -56,6 +56,8 @@ def test_the_least_time_flight_of_a_seeded_windy_map_is_safe_and_beats_the_latti
     assert env.shortest_flight_s < min(38.59, lattice.shortest_flight_s)
     lead = min(env.points, key=lambda p: p.flight_time_s)
     assert lead.flight_time_s == pytest.approx(env.shortest_flight_s)
+    assert lead.source == "least_time"
+    assert {p.source for p in lattice.points} == {"lattice"}
     # the hull keeps the lattice's better-connected routes beyond it
     assert env.disconnection_at(45.0) <= lattice.disconnection_at(45.0) + 1e-9
 

@@ -302,6 +302,10 @@ def _plot_pareto(path: Path, env: Envelope, results: dict[str, list[dict[str, An
     ax.plot([p.flight_time_s for p in env.points], [p.disconnection_time_s for p in env.points],
             "k.", ms=3)
     ax.plot(fly.hull_t, fly.hull_d, "k-", lw=1.5, label="flyable envelope (turn radius)")
+    least = [p for p in fly.points if p.source == "least_time"]
+    if least:
+        ax.plot([least[0].flight_time_s], [least[0].disconnection_time_s], "k*", ms=10,
+                label="least-time flight")
     marks = {"skytether": ("tab:blue", "o"), "paper": ("tab:orange", "s")}
     for p, rows in results.items():
         ok = [r for r in rows if r["reached"]]
@@ -342,8 +346,17 @@ def _reproduce_tables(args: argparse.Namespace) -> int:
     n_maps = max(0, int(args.maps))
     seeds = [DEFAULT_SEED, *[s for s in range(1, n_maps + 2) if s != DEFAULT_SEED][:n_maps]]
     winds = (("no_wind", WindSpec()), ("wind_10_at_60", PAPER_WIND))
+    presets = [p.strip() for p in getattr(args, "presets", "skytether,paper").split(",")
+               if p.strip()]
+    for p in presets:
+        if p not in ("skytether", "paper"):
+            raise CliError(f"--presets: unknown preset {p!r} (skytether, paper)")
+    if not presets:
+        raise CliError("--presets: name at least one preset (skytether, paper)")
     jobs = []
     for preset in ("skytether", "paper"):  # the fast preset first
+        if preset not in presets:
+            continue
         for mi, seed in enumerate(seeds):
             if preset == "paper" and mi > PAPER_PRESET_MAPS:
                 continue

@@ -24,5 +24,8 @@ def register(sub: Any) -> None:
     tb = rsub.add_parser("tables", help="the trajectory Steps 1-3 (paper Tables 3-4, Figures 2-3)")
     tb.add_argument("--out", default="out/tables", help="output folder (default out/tables)")
     tb.add_argument("--maps", type=int, default=20, help="seeded maps besides the default map")
+    tb.add_argument("--presets", default="skytether,paper",
+                    help="comma-separated presets (default skytether,paper; paper is slow, "
+                         "~1 min a case, on the default map and one seeded map)")
     tb.add_argument("--json", action="store_true", help="print the figures as JSON")
     tb.set_defaults(func=_dispatch("services.cli.plan_cmd", "reproduce_tables"))
