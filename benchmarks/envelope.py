@@ -35,17 +35,12 @@ def _pair(job: tuple[int, str]) -> dict[str, Any]:
     t0 = time.perf_counter()
     best = least_time_flight(req)
     solve_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    env = flyable_envelope(req)
-    total_s = time.perf_counter() - t0
     row: dict[str, Any] = {
         "seed": seed, "wind": wname,
         "lattice_shortest_s": first.flight_time_s,
         "lattice_shortest_disconnection_s": first.disconnection_time_s,
-        "envelope_shortest_s": env.shortest_flight_s,
         "least_time_s": None, "least_time_disconnection_s": None,
         "least_time_min_clearance_m": None, "least_time_solve_s": solve_s,
-        "flyable_envelope_s": total_s,
     }
     if best is not None:
         row.update(least_time_s=best.metrics.flight_time_s,

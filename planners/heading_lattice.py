@@ -489,7 +489,7 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
     optimal lattice path's (flight, disconnection) time, and their lower convex hull. Turns at
     the full bank limit (a physical limit, not the guidance's 80 %). With ``least_time`` the
     continuous least-time flight (:func:`least_time_flight`) joins the points: the lattice's
-    shortest route is 0.1–3 % slower than the aircraft can fly (docs/formulation.md, planner
+    shortest route is 0.07–3.3 % slower than the aircraft can fly (docs/formulation.md, planner
     §3)."""
     lat, start, goals, extra = _flyable_start(request, spacing_m, margin_m)
     env = weight_sweep(lat, start, goals, extra, n_weights,

@@ -1,10 +1,11 @@
 """The least flight time of the vehicle model from the start to the arrival disc (issue 4 §2, §6).
 
 The heading lattice's shortest route is an upper bound on the least flight time: its 16 track
-directions and two turn shapes per corner make routes up to ~1 % longer than the continuous
-optimum, and a flown mission can beat it. This module computes the continuous optimum, locally:
-one free-final-time optimal-control problem over the whole mission, started from a lattice route
-(which fixes the side each zone is passed on, the homotopy class),
+directions and two turn shapes per corner make routes 0.07–1.1 % longer than the continuous
+optimum on the sweep's maps (3.3 % on seed 12 in wind, whose start the lattice cannot leave in
+its own direction), and a flown mission can beat it. This module computes the continuous
+optimum, locally: one free-final-time optimal-control problem over the whole mission, started
+from a lattice route (which fixes the side each zone is passed on, the homotopy class),
 
     min T   s.t.  ẋ = f(x, φ_cmd; W)        eq. 24, 28–29 (roll lag τ, wind), RK4, N intervals
                   |φ_cmd| ≤ φ_max            eq. 48
@@ -28,11 +29,12 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from planners.escape import lateral_params
 from planners.metrics import mission_metrics
-from planners.trajectory.model import IPOPT_QUIET, lateral_rhs
+from planners.trajectory.model import IPOPT_QUIET, rk4
 from schemas.messages import MissionMetrics
 from schemas.mission import MissionRequest
-from simulator.lateral import G
+from simulator.lateral import LateralParams, LateralState, rk4_step
 
 Array = NDArray[np.float64]
 
@@ -43,8 +45,8 @@ REACH_M = 150.0
 SUBSTEPS = 25
 """RK4 sub-steps per interval when the solution is flown again for its metrics."""
 MAX_WALL_S = 30.0
-"""A guard, not a budget: the solves take 0.7–2 s; past this IPOPT stops and the lattice
-envelope stands alone."""
+"""A guard, not a budget: the solves take 0.7–3.1 s (benchmarks/envelope.py); past this IPOPT
+stops and the lattice envelope stands alone."""
 SMOOTH = 1e-3
 """Weight of Σ(Δφ_cmd)² (rad²) beside T: picks one of the equal-time bang-bang solutions."""
 
@@ -107,12 +109,7 @@ def fly_min_time(request: MissionRequest, guess_x: Array, guess_y: Array, guess_
     lbg: list[float] = [0.0] * 4
     ubg: list[float] = [0.0] * 4
     for k in range(n):
-        xk, uk = X[:, k], U[0, k]
-        k1 = lateral_rhs(xk, uk, v, tau, w_sx)
-        k2 = lateral_rhs(xk + dt / 2 * k1, uk, v, tau, w_sx)
-        k3 = lateral_rhs(xk + dt / 2 * k2, uk, v, tau, w_sx)
-        k4 = lateral_rhs(xk + dt * k3, uk, v, tau, w_sx)
-        g.append(X[:, k + 1] - (xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)))
+        g.append(X[:, k + 1] - rk4(X[:, k], U[0, k], dt, v, tau, w_sx))
         lbg += [0.0] * 4
         ubg += [0.0] * 4
     for z in zones:
@@ -144,35 +141,24 @@ def fly_min_time(request: MissionRequest, guess_x: Array, guess_y: Array, guess_
     t_end = float(wv[0])
     xs = wv[1:1 + 4 * (n + 1)].reshape(n + 1, 4).T
     us = wv[1 + 4 * (n + 1):]
-    t, x, y, psi, phi = _reflown(xs[:, 0], us, t_end / n, v, tau,
-                                 request.wind.components_m_s)
+    t, x, y, psi, phi = _reflown(LateralState(*map(float, xs[:, 0])), us, t_end / n,
+                                 lateral_params(request), request.wind.components_m_s)
     m = mission_metrics(t, x, y, phi, request)
     if not m.reached or m.nfz_incursions:
         return None
     return MinTimeFlight(t, x, y, psi, phi, us, m, status)
 
 
-def _reflown(x0: Array, cmds: Array, dt: float, v: float, tau: float,
+def _reflown(s: LateralState, cmds: Array, dt: float, p: LateralParams,
              wind: tuple[float, float]) -> tuple[Array, Array, Array, Array, Array]:
-    """The commands flown by RK4 with SUBSTEPS sub-steps per interval (numpy)."""
-    wx, wy = wind
-
-    def rhs(s: Array, u: float) -> Array:
-        return np.array([v * math.cos(s[2]) + wx, v * math.sin(s[2]) + wy,
-                         G * math.tan(s[3]) / v, (u - s[3]) / tau])
-
+    """The commands flown by the simulator's RK4 with SUBSTEPS sub-steps per interval."""
     h = dt / SUBSTEPS
-    s = np.asarray(x0, dtype=float).copy()
-    out = [s.copy()]
+    out = [s]
     for u in cmds:
         for _ in range(SUBSTEPS):
-            k1 = rhs(s, u)
-            k2 = rhs(s + h / 2 * k1, u)
-            k3 = rhs(s + h / 2 * k2, u)
-            k4 = rhs(s + h * k3, u)
-            s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            out.append(s.copy())
-    a = np.asarray(out, dtype=float)
+            s = rk4_step(s, float(u), h, p, *wind)
+            out.append(s)
+    a = np.array([(q.x_m, q.y_m, q.psi_rad, q.phi_rad) for q in out], dtype=float)
     t = np.arange(a.shape[0], dtype=float) * h
     return t, a[:, 0], a[:, 1], a[:, 2], a[:, 3]
 

@@ -202,17 +202,18 @@ def test_a_time_first_approach_passes_a_zone_beside_the_target_as_the_flyable_ro
     its line of sight to the target clear of the zone and swung 35 m wide: 39.75 s of flight
     (+1.3 % over the lattice's shortest route, +2.2 % over the least-time flight, 38.88 s) and
     30.6 s of disconnection (+16 % over the lattice envelope). Without it (the default):
-    39.34 s (+0.2 %; +1.2 % over the least-time flight) and 30.1 s (+10.5 %)."""
+    39.34 s (+0.2 %; +1.2 % over the least-time flight) and 30.1 s (+10.5 %); with the guidance
+    wind margin at 0.25 s (the default since) 39.38 s (+1.3 %) and 30.2 s (+11.1 %)."""
     m, env, _planner = fly_sweep_case(15, 3, windy=True)
     assert m.flight_time_s <= 1.015 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 
-def test_a_time_first_flight_passes_a_zone_on_its_route_as_closely_as_the_least_time_one():
+def test_a_time_first_flight_stays_near_the_least_time_one_past_a_zone_before_the_target():
     """Seed 13, 10 m/s at 60°, Step 3: the least-time flight (38.69 s, 30.8 s disconnected)
-    passes a zone 290 m before the target ~12 m from its edge, inside a station's coverage. With
-    the guidance clearance at 8 m + 0.5 s × wind the heading-free V there kept the plan ~40 m
-    off: 38.99 s and 34.0 s, 15.5 % above the envelope; at 0.25 s × wind 38.94 s and 33.3 s
+    passes a zone 306 m before the target 7.0 m from its edge, inside a station's coverage.
+    With the guidance clearance at 8 m + 0.5 s × wind the flight passed it 29.9 m off: 38.99 s
+    and 34.0 s, 15.5 % above the envelope; at 0.25 s × wind 26.8 m off, 38.94 s and 33.3 s
     (+12.2 %)."""
     m, env, _planner = fly_sweep_case(13, 3, windy=True)
     assert m.flight_time_s <= 1.02 * env.shortest_flight_s

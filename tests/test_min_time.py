@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planners.heading_lattice import flyable_envelope
@@ -78,8 +78,8 @@ def test_least_time_flights_are_safe_and_no_faster_than_the_straight_line(zx, zy
     lead = min(env.points, key=lambda p: p.flight_time_s)
     assert lead.flight_time_s >= (300.0 - 15.0) / (V + wind) - 1e-6
     best = fly_min_time(req, np.array([50.0, 350.0]), np.array([200.0, 200.0]), 300.0 / V)
-    if best is None:
-        return
+    assume(best is not None)  # a straight-line guess through the zone may not converge
+    assert best is not None
     m = mission_metrics(best.t_s, best.x_m, best.y_m, best.phi_rad, req)
     assert m.reached and m.nfz_incursions == 0 and m.min_nfz_clearance_m >= 0.0
     assert float(np.abs(best.phi_rad).max()) <= math.radians(30.0) + 1e-6

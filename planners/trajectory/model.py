@@ -17,8 +17,9 @@ def lateral_rhs(x: ca.SX, phi_cmd: ca.SX, v: float, tau: float, wind: ca.SX) -> 
     )
 
 
-def rk4(x: ca.SX, phi_cmd: ca.SX, dt: float, v: float, tau: float, wind: ca.SX) -> ca.SX:
-    """One RK4 step with φ_cmd held (zero-order hold), the simulator's integrator."""
+def rk4(x: ca.SX, phi_cmd: ca.SX, dt: float | ca.SX, v: float, tau: float, wind: ca.SX) -> ca.SX:
+    """One RK4 step with φ_cmd held (zero-order hold), the simulator's integrator (``dt`` may be
+    symbolic: a free final time)."""
     k1 = lateral_rhs(x, phi_cmd, v, tau, wind)
     k2 = lateral_rhs(x + dt / 2 * k1, phi_cmd, v, tau, wind)
     k3 = lateral_rhs(x + dt / 2 * k2, phi_cmd, v, tau, wind)

@@ -222,6 +222,15 @@ def _with(req: MissionRequest, *, weights: tuple[float, float] | None = None,
     return MissionRequest.model_validate(data)
 
 
+def parse_presets(text: str) -> list[str]:
+    """``--presets`` as a list; an unknown name is a CliError naming it."""
+    presets = [p.strip() for p in text.split(",") if p.strip()]
+    for p in presets:
+        if p not in ("skytether", "paper"):
+            raise CliError(f"--presets: unknown preset {p!r} (skytether, paper)")
+    return presets
+
+
 def envelope_for(req: MissionRequest) -> Envelope:
     try:
         return lower_envelope(req)
@@ -248,10 +257,7 @@ def cmd_pareto(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     n = max(11, args.weights_count)
     ws = [round(0.01 + 0.98 * i / (n - 1), 4) for i in range(n)]
-    presets = [p.strip() for p in args.presets.split(",") if p.strip()]
-    for p in presets:
-        if p not in ("skytether", "paper"):
-            raise CliError(f"--presets: unknown preset {p!r} (skytether, paper)")
+    presets = parse_presets(args.presets)
     env = envelope_for(req)
     fly = flyable_envelope_for(req)
     results: dict[str, list[dict[str, Any]]] = {p: [] for p in presets}
@@ -346,11 +352,7 @@ def _reproduce_tables(args: argparse.Namespace) -> int:
     n_maps = max(0, int(args.maps))
     seeds = [DEFAULT_SEED, *[s for s in range(1, n_maps + 2) if s != DEFAULT_SEED][:n_maps]]
     winds = (("no_wind", WindSpec()), ("wind_10_at_60", PAPER_WIND))
-    presets = [p.strip() for p in getattr(args, "presets", "skytether,paper").split(",")
-               if p.strip()]
-    for p in presets:
-        if p not in ("skytether", "paper"):
-            raise CliError(f"--presets: unknown preset {p!r} (skytether, paper)")
+    presets = parse_presets(args.presets)
     if not presets:
         raise CliError("--presets: name at least one preset (skytether, paper)")
     jobs = []
