@@ -114,9 +114,12 @@ def fly_min_time(request: MissionRequest, guess_x: Array, guess_y: Array, guess_
         ubg += [0.0] * 4
     for z in zones:
         r = z.radius_m + veh.safety_radius_m + margin_m
-        g.append((((X[0, 1:] - z.x_m) ** 2 + (X[1, 1:] - z.y_m) ** 2) / r**2).T)
-        lbg += [1.0] * n
-        ubg += [math.inf] * n
+        # only at the nodes whose guess passes within REACH_M of the zone: the solution keeps
+        # the guess's side of every zone and stays near it
+        near = np.flatnonzero(np.hypot(x_g[1:] - z.x_m, y_g[1:] - z.y_m) < r + REACH_M) + 1
+        g += [((X[0, k] - z.x_m) ** 2 + (X[1, k] - z.y_m) ** 2) / r**2 for k in near]
+        lbg += [1.0] * near.size
+        ubg += [math.inf] * near.size
     r_arrive = 0.98 * request.planner.arrival_radius_m
     g.append(((X[0, n] - tgt.x_m) ** 2 + (X[1, n] - tgt.y_m) ** 2) / r_arrive**2)
     lbg.append(0.0)

@@ -144,7 +144,10 @@ def test_fallback_rechecks_the_shifted_plan_from_the_measured_state():
     turn instead; whichever is chosen, its rollout from the measured state clears every zone."""
     from planners.trajectory.fallback import rollout, zones_clear
 
-    req = small_request(zones=[(235.0, 250.0, 25.0)], weights=(0.99, 0.01), start=(120.0, 250.0))
+    # the target far away: near it a failed solve is answered by a capture (test_capture.py)
+    wide = Bounds(x_min_m=0, x_max_m=1000, y_min_m=0, y_max_m=500)
+    req = small_request(zones=[(235.0, 250.0, 25.0)], weights=(0.99, 0.01), start=(120.0, 250.0),
+                        target=(900.0, 250.0), bounds=wide)
     planner = MissionPlanner(req)
     first = planner.plan(LateralState(req.start.x_m, req.start.y_m, 0.0), 0.0)
     assert not first.stats.fallback

@@ -1,12 +1,14 @@
-"""Defined commands when the solver's answer cannot be used (issue 4 §3).
+"""Defined commands when the solver's answer cannot be used.
 
 Order of preference: the shifted previous solution (its remaining commands, re-checked from
 the measured state, see ``MissionPlanner._fallback``); beyond its end, or without one, the best
-of three constant commands (bank-limit left, bank-limit right, wings level), each simulated for
-``LOOKAHEAD_S``: one that stays out of every inflated zone if any does (else the deepest
-clearance), and among those the one whose closest approach to a zone or to the area's edge is
-largest (ties: the turn away from the nearest zone). Zones rank first: a paper-preset flight
-outside the area had chosen, for its edge clearance, a turn that entered a zone by 0.34 m.
+escape manoeuvre (planners/escape.py, ``escapes``): a constant roll command (bank-limit left or
+right, half of it, wings level) held until the ground track points into the area, then wings
+level. The best keeps out of every inflated zone (eq. 50) and inside the area (eq. 49) the
+longest, then keeps the largest clearance from both. Neither ranks first: ranking the zones
+first sent a start squeezed between a zone and the edge out of the area, ranking the area's
+edge first once sent a paper-preset flight 0.34 m into a zone; the later violation leaves the
+next solves the most time.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import math
 
 import numpy as np
 
-from planners.escape import constant_command_track, lateral_params, zone_clearance
+from planners.escape import edge_clearance, escapes, lateral_params
 from planners.trajectory.base import Array
 from schemas.mission import MissionRequest
 from simulator.lateral import LateralState, rk4_step
@@ -33,47 +35,39 @@ def away_turn_sign(state: LateralState, request: MissionRequest) -> float:
 
 
 LOOKAHEAD_S = 15.0
+"""The escape manoeuvres are ranked over at least this long."""
 
 
-def _clearance(xs: Array, ys: Array, request: MissionRequest) -> tuple[float, float]:
-    """(zone score, overall clearance): the zone clearance capped at 0, so that staying out of
-    the zones (eq. 50) ranks first and the area's edge (eq. 49) only among the zone-clear."""
-    b = request.map.bounds
-    edge = np.minimum.reduce([xs - b.x_min_m, b.x_max_m - xs, ys - b.y_min_m, b.y_max_m - ys])
-    zone = zone_clearance(xs, ys, request)
-    return min(zone, 0.0), min(float(edge.min()), zone)
-
-
-def best_constant_command(state: LateralState, request: MissionRequest) -> float:
-    """The constant roll command that keeps the most clearance over the lookahead: out of the
-    zones first, then away from the area's edge."""
-    away = away_turn_sign(state, request) * math.radians(request.vehicle.bank_limit_deg)
-    best_cmd, best = away, (-math.inf, -math.inf)
-    for cmd in (away, -away, 0.0):
-        xs, ys = constant_command_track(state, cmd, LOOKAHEAD_S, 0.125, request)
-        zone, overall = _clearance(xs, ys, request)
-        if zone > best[0] + 1e-6 or (abs(zone - best[0]) <= 1e-6 and overall > best[1] + 1e-6):
-            best_cmd, best = cmd, (zone, overall)
-    return best_cmd
+def escape_manoeuvre(state: LateralState, request: MissionRequest, dt: float, n: int
+                     ) -> Array:
+    """Commands on the dt grid (n intervals) of the best escape manoeuvre from ``state``
+    (planners/escape.py, ``escapes``): the one that stays out of every inflated zone and inside
+    the area the longest (a violation of either is one), then keeps the largest clearance from
+    both (ties: the turn away from the nearest zone)."""
+    away = away_turn_sign(state, request)
+    lim = math.radians(request.vehicle.bank_limit_deg)
+    best = max(escapes(state, request, dt, n, min_window_s=LOOKAHEAD_S),
+               key=lambda e: (e.t_bad_s, e.clearance_m, float(e.cmds[0] * away > 0)
+                              if abs(e.cmds[0]) >= lim - 1e-9 else 0.0))
+    return best.cmds
 
 
 def safe_turn(state: LateralState, request: MissionRequest, n: int, dt: float,
               cmd: float | None = None) -> tuple[Array, Array]:
-    """States and commands of ``cmd`` held (default: the best constant command, see the
-    module), n intervals."""
+    """States and commands of n intervals: ``cmd`` held, or by default the best escape
+    manoeuvre (see the module)."""
     params = lateral_params(request)
-    if cmd is None:
-        cmd = best_constant_command(state, request)
+    cmds = np.full(n, cmd) if cmd is not None else escape_manoeuvre(state, request, dt, n)
     wx, wy = request.wind.components_m_s
     states = [state]
     sub = max(1, math.ceil(dt / 0.05))
-    for _ in range(n):
+    for c in cmds:
         s = states[-1]
         for _ in range(sub):
-            s = rk4_step(s, cmd, dt / sub, params, wx, wy)
+            s = rk4_step(s, float(c), dt / sub, params, wx, wy)
         states.append(s)
     arr = np.array([[s.x_m, s.y_m, s.psi_rad, s.phi_rad] for s in states])
-    return arr, np.full(n, cmd)
+    return arr, cmds
 
 
 def rollout(state: LateralState, roll_cmd: Array, dt: float, request: MissionRequest,
@@ -92,6 +86,11 @@ def rollout(state: LateralState, roll_cmd: Array, dt: float, request: MissionReq
                 fine.append((s.x_m, s.y_m))
         out.append([s.x_m, s.y_m, s.psi_rad, s.phi_rad])
     return np.array(out)
+
+
+def inside_area(points: Array, request: MissionRequest, margin_m: float = 0.0) -> bool:
+    """True when every point keeps ``margin_m`` inside the area (eq. 49)."""
+    return bool(edge_clearance(points[:, 0], points[:, 1], request).min() >= margin_m)
 
 
 def zones_clear(states: Array, request: MissionRequest, tol_m: float = 0.05) -> bool:

@@ -161,7 +161,7 @@ class PaperHorizon:
         self._t0: float | None = None
         self._lam: tuple[Array, Array] | None = None
 
-    def seed(self, states: Array, roll: Array, t0: float) -> None:
+    def seed(self, states: Array, roll: Array, t0: float, cold: bool = True) -> None:
         self._z, self._t0, self._lam = None, None, None
 
     def _shift(self, arr: Array, k: int, block: int) -> Array:

@@ -13,11 +13,18 @@ from typing import Protocol
 import numpy as np
 
 from planners.ahp import resolve_weights
-from planners.escape import check_start_escape
+from planners.capture import COMMIT_TOL_S, Capture
+from planners.escape import AreaEscape, check_start_escape
 from planners.geofence import Geofence
 from planners.guidance import Guidance, GuidanceInfeasible
 from planners.trajectory.base import BUDGET, Array, HorizonSolution
-from planners.trajectory.fallback import away_turn_sign, rollout, safe_turn, zones_clear
+from planners.trajectory.fallback import (
+    away_turn_sign,
+    inside_area,
+    rollout,
+    safe_turn,
+    zones_clear,
+)
 from schemas.messages import HorizonState, SolveStats
 from schemas.mission import MissionRequest
 from simulator.lateral import LateralState
@@ -35,6 +42,8 @@ so no wind allowance)."""
 CHECK_MARGIN_M = 0.3
 """A plan is accepted only if its rollout keeps this much beyond r_area + r_uav at every 0.05 s
 sub-step (the chord between sub-steps sags < 0.01 m)."""
+AREA_CHECK_MARGIN_M = 1.0
+"""... and (`skytether` preset) this much inside the area until it arrives (eq. 49)."""
 USABLE: frozenset[str] = frozenset()
 """Non-success statuses whose last iterate would still be used when its rollout clears every
 zone. Empty: an iteration limit is a failure (mid-iterates of the interior point flew worse)."""
@@ -48,7 +57,7 @@ class HorizonProblem(Protocol):
 
     def solve(self, x0: Array, t_s: float, u_prev: float) -> HorizonSolution: ...
 
-    def seed(self, states: Array, roll: Array, t0: float) -> None: ...
+    def seed(self, states: Array, roll: Array, t0: float, cold: bool = True) -> None: ...
 
 
 @dataclass
@@ -131,6 +140,14 @@ class MissionPlanner:
                                             max_iter=max_iter or 60, field=self.field)
         self.dt_s = self.horizon.dt
         self.fence = Geofence(request) if self.preset == "paper" else None
+        self.area = AreaEscape(request) if self.preset == "skytether" else None
+        self.capture = (Capture(request, w, self.dt_s) if self.preset == "skytether" else None)
+        self.commit: tuple[float, Array] | None = None
+        """The capture the aircraft flies near the target: (mission time it starts, commands
+        on the node grid until arrival)."""
+        self.captures_nlp = 0
+        self.captures_flown = 0
+        """Replans near the target that flew the NLP's plan, and that flew a capture."""
         self.fallbacks_total = 0
         self.deadline_misses_total = 0
         self.solves = 0
@@ -155,6 +172,13 @@ class MissionPlanner:
         """Solve from the measured state at mission time t_s; never an undefined command."""
         x0 = _state_array(state)
         u_prev = self.last.roll_cmd_rad(t_s) if self.last is not None else 0.0
+        if self.last is None and self.area is not None:
+            # the first solve starts from straight ahead, or from the best escape when straight
+            # ahead may not be flown (a start near the edge or a zone)
+            ahead = np.zeros(self.horizon.M)
+            if self._check(state, ahead, self.dt_s, 0.0, 0.0)[1] is not None:
+                states, cmds = safe_turn(state, self.request, self.horizon.M, self.dt_s)
+                self.horizon.seed(states, cmds, t_s)
         try:
             res: HorizonSolution | None = self.horizon.solve(x0, t_s, u_prev)
         except RuntimeError:  # a CasADi evaluation error counts as a failed solve
@@ -162,40 +186,127 @@ class MissionPlanner:
         self.solves += 1
         if res is not None and res.status in BUDGET:
             self.deadline_misses_total += 1
-        ok = False
-        if res is not None and (res.success or res.status in USABLE) and np.all(
-                np.isfinite(res.roll_cmd)):
-            # what the vehicle will fly: the commands rolled out through the simulator's RK4
-            fine: list[tuple[float, float]] = []
-            flown = rollout(state, res.roll_cmd, res.dt_s, self.request, fine)
-            ok = zones_clear(np.array(fine), self.request, tol_m=-CHECK_MARGIN_M)
-            # recursive safety (`paper` preset): the horizon must end where some constant turn
-            # still keeps out of every zone (planners/geofence.py), unless it arrives on the way;
-            # not for `skytether`, whose horizons often end in corridors between zones that no
-            # constant turn clears (the guidance route does): 16 → 415 fallbacks in the sweep
-            ok = ok and self._way_out(fine, flown)
-        if ok and res is not None:
-            out = PlanOutcome(
-                t0_s=t_s, dt_s=res.dt_s, states=flown, roll_cmd=res.roll_cmd.copy(),
-                stats=SolveStats(status=res.status, solve_ms=res.solve_ms,
-                                 iterations=res.iterations, fallback=False,
-                                 fallbacks_total=self.fallbacks_total,
-                                 deadline_misses_total=self.deadline_misses_total,
-                                 objective=res.objective),
-                beyond_cmd_rad=self._beyond(flown),
-            )
+        why = "no solution" if res is None else (
+            f"not converged ({res.status})" if not (res.success or res.status in USABLE)
+            else "non-finite commands" if not np.all(np.isfinite(res.roll_cmd)) else None)
+        near = self.capture is not None and self.capture.near(state)
+        if res is not None and why is None:
+            # what the vehicle will fly: the commands rolled out through the simulator's RK4;
+            # near the target the way out is a capture, judged below
+            flown, why = self._check(state, res.roll_cmd, res.dt_s, CHECK_MARGIN_M,
+                                     AREA_CHECK_MARGIN_M, way_out=not near)
+        if near:
+            out = self._capture_plan(state, t_s, res, why)
+            if out is not None:
+                self.last = out
+                return out
+            if res is not None and why is None:  # no capture from here: the far-field rule
+                flown, why = self._check(state, res.roll_cmd, res.dt_s, CHECK_MARGIN_M,
+                                         AREA_CHECK_MARGIN_M)
+        if res is not None and why is None:
+            out = self._solved(t_s, res, flown)
         else:
             self.fallbacks_total += 1
-            out = self._fallback(state, x0, t_s, res)
+            out = self._fallback(state, x0, t_s, res, why or "rejected")
             self.horizon.seed(out.states, out.roll_cmd, t_s)
         self.last = out
         return out
 
+    def _solved(self, t_s: float, res: HorizonSolution, flown: Array) -> PlanOutcome:
+        return PlanOutcome(
+            t0_s=t_s, dt_s=res.dt_s, states=flown, roll_cmd=res.roll_cmd.copy(),
+            stats=SolveStats(status=res.status, solve_ms=res.solve_ms,
+                             iterations=res.iterations, fallback=False,
+                             fallbacks_total=self.fallbacks_total,
+                             deadline_misses_total=self.deadline_misses_total,
+                             objective=res.objective),
+            beyond_cmd_rad=self._beyond(flown),
+        )
+
+    def _capture_plan(self, state: LateralState, t_s: float, res: HorizonSolution | None,
+                      why: str | None) -> PlanOutcome | None:
+        """Near the target (planners/capture.py): the NLP's plan if it captures (its horizon,
+        then pursuit) at no more than the best capture's cost plus ``COMMIT_TOL_S``, else the
+        best capture (the committed one among the candidates); None when nothing captures
+        safely from here (then the far-field rules apply)."""
+        assert self.capture is not None
+        if res is not None and why is None:
+            fine: list[tuple[float, float]] = []
+            flown = rollout(state, res.roll_cmd, res.dt_s, self.request, fine)
+            if self._arrives(fine):  # it enters the disc itself: nothing to compare
+                self.commit = (t_s, res.roll_cmd.copy())
+                self.captures_nlp += 1
+                return self._solved(t_s, res, flown)
+        extra = []
+        if self.commit is not None:
+            t0, cmds = self.commit
+            k = round((t_s - t0) / self.dt_s)
+            if 0 <= k < cmds.size:
+                extra.append(("committed", cmds[k:]))
+        if res is not None and why is None:
+            extra.append(("nlp", res.roll_cmd))
+        best, named = self.capture.best(state, extra)
+        nlp = named.get("nlp")
+        if res is not None and nlp is not None and (
+                best is None or nlp.cost_s <= best.cost_s + COMMIT_TOL_S):
+            self.commit = (t_s, nlp.cmds)
+            self.captures_nlp += 1
+            return self._solved(t_s, res, flown)
+        if best is None:
+            return None
+        n = self.horizon.M
+        cmds = best.cmds[:n]
+        if cmds.size < n:
+            cmds = np.concatenate([cmds, np.full(n - cmds.size, cmds[-1])])
+        states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0, way_out=False)
+        if bad is not None:
+            return None
+        self.commit = (t_s, best.cmds)
+        self.captures_flown += 1
+        status = res.status if res is not None else "evaluation_error"
+        note = (why or f"the NLP's plan costs more than the {best.kind} capture")
+        fallback = res is None or why is not None
+        if fallback:
+            self.fallbacks_total += 1
+        out = PlanOutcome(
+            t0_s=t_s, dt_s=self.dt_s, states=states, roll_cmd=cmds,
+            stats=SolveStats(status=f"{status}; {note}; capture: {best.kind}",
+                             solve_ms=res.solve_ms if res is not None else 0.0,
+                             iterations=res.iterations if res is not None else 0,
+                             fallback=fallback, fallbacks_total=self.fallbacks_total,
+                             deadline_misses_total=self.deadline_misses_total,
+                             objective=None),
+            beyond_cmd_rad=self._beyond(states),
+        )
+        self.horizon.seed(states, cmds, t_s, cold=fallback)
+        return out
+
+    def _check(self, state: LateralState, cmds: Array, dt: float, zone_margin_m: float,
+               area_margin_m: float, way_out: bool = True) -> tuple[Array, str | None]:
+        """The node states of ``cmds`` flown from ``state`` (the simulator's RK4, 0.05 s
+        sub-steps) and why they may not be flown (None: they may).
+
+        Recursive safety: the horizon must also end where some constant turn still keeps out of
+        every zone (`paper` preset, planners/geofence.py) or inside the area (`skytether`,
+        planners/escape.py), unless it arrives on the way; not the zones for `skytether`, whose
+        horizons often end in corridors between zones that no constant turn clears (the
+        guidance route does): 16 → 415 fallbacks in the sweep."""
+        fine: list[tuple[float, float]] = []
+        flown = rollout(state, cmds, dt, self.request, fine)
+        if not zones_clear(np.array(fine), self.request, tol_m=-zone_margin_m):
+            return flown, "enters a no-fly zone"
+        if not self._inside(fine, area_margin_m):
+            return flown, "leaves the area"
+        if way_out and not self._way_out(fine, flown):
+            return flown, "ends without a way out"
+        return flown, None
+
     def _fallback(self, state: LateralState, x0: Array, t_s: float,
-                  res: HorizonSolution | None) -> PlanOutcome:
+                  res: HorizonSolution | None, why: str) -> PlanOutcome:
         n = self.horizon.M
         prev = self.last
         status = res.status if res is not None else "evaluation_error"
+        status = f"{status}; {why}" if why not in status else status
         solve_ms = res.solve_ms if res is not None else 0.0
         iters = res.iterations if res is not None else 0
         if prev is not None and prev.dt_s == self.dt_s:
@@ -205,30 +316,48 @@ class MissionPlanner:
                 cmds = np.array([prev.roll_cmd_rad(t_s + j * self.dt_s)
                                  for j in range(min(n, left))])
                 missing = n - cmds.size
-                t0 = t_s
                 if missing > 0:
-                    # beyond the previous horizon: the best constant turn from where it ends
-                    end = rollout(state, cmds, self.dt_s, self.request)[-1]
-                    _s, ext = safe_turn(_lateral(end), self.request, missing, self.dt_s,
-                                        self._escape(_lateral(end)))
+                    # beyond the previous horizon: along its way out of the area (`skytether`,
+                    # whose remainder is again one) or the best escape from where it ends
+                    end = _lateral(rollout(state, cmds, self.dt_s, self.request)[-1])
+                    if self.area is not None:
+                        ext = self.area.manoeuvre(end, self.dt_s, missing)
+                    else:
+                        _s, ext = safe_turn(end, self.request, missing, self.dt_s,
+                                            self._escape(end))
                     cmds = np.concatenate([cmds, ext])
                 # flown from the measured state, the shifted commands must still clear every
                 # zone (the aircraft may have drifted, or the tail may be an earlier fallback's)
-                fine: list[tuple[float, float]] = []
-                states = rollout(state, cmds, self.dt_s, self.request, fine)
-                if zones_clear(np.array(fine), self.request, tol_m=0.0) and self._way_out(
-                        fine, states):
+                states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0)
+                if bad is None:
                     kind = "shifted previous solution"
-                    return self._fb_outcome(t0, states, cmds, status, solve_ms, iters, kind)
+                    return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, kind)
         states, cmds = safe_turn(state, self.request, n, self.dt_s, self._escape(state))
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
 
-    def _way_out(self, fine: list[tuple[float, float]], states: Array) -> bool:
-        """`paper` preset: the horizon ends where some constant turn keeps out of every zone
-        (or the aircraft arrives on the way); always true for `skytether` (see ``plan``)."""
-        if self.fence is None:
+    def _inside(self, fine: list[tuple[float, float]], margin_m: float) -> bool:
+        """`skytether` preset: the rollout keeps ``margin_m`` inside the area until it arrives
+        (eq. 49); always true for `paper`."""
+        if self.area is None:
             return True
-        return self._arrives(fine) or self.fence.has_way_out(_lateral(states[-1]))
+        pts = np.array(fine)
+        t = self.request.target
+        hit = np.flatnonzero(np.hypot(pts[:, 0] - t.x_m, pts[:, 1] - t.y_m)
+                             <= self.request.planner.arrival_radius_m)
+        if hit.size:
+            pts = pts[: hit[0] + 1]
+        return inside_area(pts, self.request, margin_m)
+
+    def _way_out(self, fine: list[tuple[float, float]], states: Array) -> bool:
+        """The horizon ends with a way out (or the aircraft arrives on the way): of every zone
+        for `paper` (some constant turn keeps out), of the area for `skytether` (some turn
+        points back in before it leaves, planners/escape.py)."""
+        if self._arrives(fine):
+            return True
+        end = _lateral(states[-1])
+        if self.fence is not None:
+            return self.fence.has_way_out(end)
+        return self.area is None or self.area.way_out(end) >= 0.0
 
     def _escape(self, state: LateralState) -> float | None:
         """`paper` preset: the geofence's constant command with the most clearance from here

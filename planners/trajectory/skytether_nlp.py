@@ -33,7 +33,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter, minimum_filter
 
 from planners.cache import LruCache
-from planners.escape import lateral_params
+from planners.escape import ground_turn_radius_max, lateral_params
 from planners.guidance import Guidance
 from planners.heading_lattice import UNIFORM_HEADINGS, HeadingField, ground_track
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
@@ -78,6 +78,12 @@ DUBINS_CELL_M = 7.5
 DUBINS_EXTENT_TURNS = 5.0
 DUBINS_SMOOTH_M = 7.5
 ZONE_SLOTS = 8
+STATION_SLOTS = 16
+"""The stations whose coverage the horizon can reach, nearest first (parameters: one built NLP
+serves every map)."""
+WIND_CLASS_M_S = 4.0
+"""Built NLPs are shared by wind classes of this width (the reach of the horizon sizes the V
+and H patches for the class's strongest wind)."""
 ROUTE_CANDIDATE = True
 """Every ROUTE_EVERY-th solve beyond ROUTE_FROM_TURNS turn radii of the target, a second solve
 from a guess that pursues the flyable lattice's route from the current state; kept when its
@@ -93,10 +99,16 @@ COVERAGE_SOFTNESS_M = 5.0
 DISCRETISATION_MARGIN_M = 1.0
 """Added to r_area + r_uav at the nodes: covers the chord between nodes (< 0.5 m sagitta)."""
 RATE_WEIGHT = 0.02
-BOX_WEIGHT = 1.0
-BOX_MARGIN_M = 5.0
-BOX_UNTIL_ARRIVAL = True
-"""The soft area penalty is weighted by A (not yet arrived)."""
+BOX_MARGIN_M = 1.5
+"""The nodes keep this far inside the area (eq. 49, hard until arrival): less than the way-out
+margin of planners/escape.py, more than the plan check's (planners/trajectory/planner.py)."""
+BOX_ROWS = 4
+TURN_ROOM_FREE_TURNS = 2.0
+"""Within this many (largest ground) turn radii of the target the horizon's last node needs no
+room to turn back: the target is its way out."""
+TURN_ROOM_MARGIN_M = 3.0
+"""The horizon's last node keeps this beyond the room its turn back needs (more than the way-out
+test's margin, planners/escape.py)."""
 FAR = 1e6
 SOLVER = "ipopt"
 """``ipopt`` or ``sqpmethod:<qpsol>`` (qpoases, osqp, qrqp, ...); see benchmarks/planner.py."""
@@ -128,7 +140,9 @@ class SkytetherNlp:
         self.dt = horizon_s / self.M
         v, tau = veh.airspeed_m_s, veh.roll_time_constant_s
         self.phi_max = math.radians(veh.bank_limit_deg)
-        self.reach_m = horizon_s * (v + request.wind.speed_m_s) + 10.0
+        # the reach sizes the patches: built for the wind class's strongest wind
+        self.wind_class_m_s = wind_class(request.wind.speed_m_s)
+        self.reach_m = horizon_s * (v + self.wind_class_m_s) + 10.0
         self.half = math.ceil((self.reach_m + 2 * PATCH_SPACING_M) / PATCH_SPACING_M)
         P = 2 * self.half + 1
         self.P = P
@@ -148,8 +162,11 @@ class SkytetherNlp:
         self.PH = PH
         horigin = ca.SX.sym("horigin", 2)
         hcoef = [ca.SX.sym(f"hcoef{u}", PH, PH) for u in range(NU)]  # H at (x, y, θ_u)
+        stations = ca.SX.sym("stations", 3, STATION_SLOTS)  # x, y, coverage radius
+        area = ca.SX.sym("area", 4)  # x_min, x_max, y_min, y_max (eq. 49)
+        turn = ca.SX.sym("turn", 2)  # largest ground turn radius, roll-in distance
         p = ca.vertcat(x0, wind, w, tgt, ca.vec(zones), origin, ca.vec(coef), horigin,
-                       *[ca.vec(c) for c in hcoef])
+                       *[ca.vec(c) for c in hcoef], ca.vec(stations), area, turn)
         self.NU = NU
         self.n_p = int(p.shape[0])
 
@@ -157,16 +174,15 @@ class SkytetherNlp:
         # previous command, for the rate penalty), U_k = φ_cmd; stage order for FATROP
         X = [ca.SX.sym(f"X{k}", NXS) for k in range(M + 1)]
         U = [ca.SX.sym(f"U{k}") for k in range(M)]
-        stations = request.map.base_stations
-        b = request.map.bounds
+        x_min, x_max, y_min, y_max = area[0], area[1], area[2], area[3]
         r_arr = max(1.0, ps.arrival_radius_m - ARRIVAL_MARGIN_M)
 
         def outage(q: ca.SX) -> ca.SX:
             # Π_i (1 − σ(z_i)) = exp(−Σ_i softplus(z_i)); z_i ≤ r/(2s), so exp cannot overflow
             acc = ca.SX(0.0)
-            for s in stations:
-                chi2 = (q[0] - s.x_m) ** 2 + (q[1] - s.y_m) ** 2
-                r = s.coverage_radius_m
+            for j in range(STATION_SLOTS):
+                chi2 = (q[0] - stations[0, j]) ** 2 + (q[1] - stations[1, j]) ** 2
+                r = stations[2, j]
                 acc = acc + ca.log1p(ca.exp((r * r - chi2) / (2 * r * COVERAGE_SOFTNESS_M)))
             return ca.exp(-acc)
 
@@ -212,6 +228,42 @@ class SkytetherNlp:
                 ubg.append(ca.inf)
                 equality.append(False)
 
+        # the area (eq. 49) binds until arrival: past the target the horizon's remaining nodes
+        # are not flown (the mission ends), so each row is relaxed by L·(1 − A_k)
+        relax = 2.0 * (x_max - x_min + y_max - y_min) + self.reach_m
+
+        # room to turn back at the horizon's end (the NLP's form of the way out of the area,
+        # planners/escape.py): towards each edge, with c the cosine between the ground track
+        # and the edge's outward normal, the turn's further excursion R_g(1 − √(1 − c₊²)) plus
+        # the roll-in at the ground speed, R_g the largest ground turn radius (downwind)
+        r_turn, roll_in = turn[0], turn[1]
+
+        def turn_room_rows(xk: ca.SX) -> None:
+            gx = v * ca.cos(xk[2]) + wind[0]
+            gy = v * ca.sin(xk[2]) + wind[1]
+            gn = ca.sqrt(gx**2 + gy**2 + 1e-6)
+            # not near the target: there the way out is the capture (planners/capture.py)
+            d_tgt = ca.sqrt((xk[0] - tgt[0]) ** 2 + (xk[1] - tgt[1]) ** 2 + 1e-6)
+            near = 0.5 * (1 - ca.tanh((d_tgt - TURN_ROOM_FREE_TURNS * r_turn) / (0.25 * r_turn)))
+            slack = relax * (1 - xk[4] * (1 - near))
+            for d, c in ((xk[0] - x_min, -gx / gn), (x_max - xk[0], gx / gn),
+                         (xk[1] - y_min, -gy / gn), (y_max - xk[1], gy / gn)):
+                cp = 0.5 * (c + ca.sqrt(c**2 + 1e-4))
+                need = r_turn * (1 - ca.sqrt(ca.fmax(1 - cp**2, 0.0) + 1e-4)) + roll_in * cp
+                g.append(d - need - TURN_ROOM_MARGIN_M + slack)
+                lbg.append(0.0)
+                ubg.append(ca.inf)
+                equality.append(False)
+
+        def box_rows(xk: ca.SX, relaxed: bool) -> None:
+            slack = relax * (1 - xk[4])
+            for e in (xk[0] - x_min - BOX_MARGIN_M, x_max - BOX_MARGIN_M - xk[0],
+                      xk[1] - y_min - BOX_MARGIN_M, y_max - BOX_MARGIN_M - xk[1]):
+                g.append(e + slack)
+                lbg.append(-ca.inf if relaxed else 0.0)
+                ubg.append(ca.inf)
+                equality.append(False)
+
         # stage k: dynamics x_{k+1} = F(x_k, u_k), then the path constraints and the cost of
         # (x_k, u_k) alone (stage-separable, as FATROP requires); x_0 is fixed by bounds, so
         # its zone rows are relaxed (an aircraft already inside a zone must still get a plan)
@@ -225,18 +277,12 @@ class SkytetherNlp:
                 ubg += [0.0] * NXS
                 equality += [True] * NXS
             zone_rows(xk, relaxed=(k == 0))
+            box_rows(xk, relaxed=(k == 0))
+            if k == M:
+                turn_room_rows(xk)
             if k < M:
                 J = J + dt * (w_t + w_c * outage(xk)) * xk[4]
                 J = J + scale * RATE_WEIGHT * (U[k] - xk[5]) ** 2 / dt
-            if k > 0:
-                # the area (eq. 49) binds until arrival: past the target the horizon's remaining
-                # nodes are not flown (the mission ends), and penalising them bent the approach
-                # away from targets near the map's edge (the default target is 50 m from two)
-                box = ca.SX(0.0)
-                for e in (b.x_min_m + BOX_MARGIN_M - xk[0], xk[0] - b.x_max_m + BOX_MARGIN_M,
-                          b.y_min_m + BOX_MARGIN_M - xk[1], xk[1] - b.y_max_m + BOX_MARGIN_M):
-                    box = box + ca.fmax(e, 0.0) ** 2
-                J = J + scale * BOX_WEIGHT * (xk[4] if BOX_UNTIL_ARRIVAL else 1.0) * box
         qM = X[M]
         VM = value(qM)
         # the terminal heading's price away from the target: the flyable lattice's heading
@@ -349,12 +395,19 @@ class SkytetherNlp:
 
     def parameters(self, x0: Array, wind: tuple[float, float], weights: tuple[float, float],
                    target: tuple[float, float], zones: Array, origin: tuple[float, float],
-                   coef: Array, hvals: Array | None = None,
-                   horigin: tuple[float, float] = (0.0, 0.0)) -> Array:
+                   coef: Array, hvals: Array | None, horigin: tuple[float, float],
+                   stations: Array, area: tuple[float, float, float, float],
+                   turn: tuple[float, float]) -> Array:
+        """The parameter vector; ``zones`` and ``stations`` are 3 × n (x, y, radius), at most
+        the slot counts (unused slots lie far away)."""
         zs = np.full((3, ZONE_SLOTS), 0.0)
         zs[0, :], zs[1, :] = FAR, FAR
         m = min(ZONE_SLOTS, zones.shape[1])
         zs[:, :m] = zones[:, :m]
+        ss = np.full((3, STATION_SLOTS), 1.0)
+        ss[0, :], ss[1, :] = FAR, FAR
+        m = min(STATION_SLOTS, stations.shape[1])
+        ss[:, :m] = stations[:, :m]
         parts: list[Array] = [np.asarray(a, dtype=float).ravel() for a in (
             x0, wind, weights, target, zs.ravel(order="F"), origin, coef.ravel(order="F"),
             horigin)]
@@ -362,6 +415,8 @@ class SkytetherNlp:
             assert hvals is not None and hvals.shape[2] == self.NU
             parts += [np.asarray(hvals[:, :, u], dtype=float).ravel(order="F")
                       for u in range(self.NU)]
+        parts += [ss.ravel(order="F"), np.asarray(area, dtype=float),
+                  np.asarray(turn, dtype=float)]
         return np.concatenate(parts)
 
     def solve(self, p: Array, u_prev: float, guess: Array | None, lam_g: Array | None = None,
@@ -454,25 +509,30 @@ def intercept_time(q: ca.SX, tgt: ca.SX, wind: ca.SX, v: float, R: float, r: flo
     return T
 
 
+def wind_class(speed_m_s: float) -> float:
+    """The strongest wind of the class ``speed_m_s`` falls in (0 for calm air)."""
+    return WIND_CLASS_M_S * math.ceil(speed_m_s / WIND_CLASS_M_S - 1e-9)
+
+
 NLPS: LruCache[SkytetherNlp] = LruCache(4)
 """Built NLPs kept per process (least recently used first out): missions on one map share one."""
 
 
 def nlp_key(request: MissionRequest, max_iter: int) -> str:
-    """What the built NLP depends on: the stations and area of the map, the vehicle, the horizon
-    settings, the wind speed (it sizes the reachable patch) and the solver set-up; not the target,
-    weights, wind direction, zones or start, which are parameters."""
-    m = request.map
+    """What the built NLP depends on: the vehicle, the horizon settings, the wind class (it sizes
+    the reachable patch) and the solver set-up; not the map (stations, zones and area are
+    parameters), the target, weights, wind or start."""
     return json.dumps([
-        [(s.x_m, s.y_m, s.coverage_radius_m) for s in m.base_stations],
-        m.bounds.model_dump(), request.vehicle.model_dump(),
+        request.vehicle.model_dump(),
         request.planner.model_dump(include={"horizon_steps", "step_s", "arrival_radius_m",
                                             "solve_budget_s"}),
-        request.wind.speed_m_s, max_iter, SOLVER, ACCEPTABLE_ITER, HEADING_TERM,
+        wind_class(request.wind.speed_m_s), max_iter, STATION_SLOTS, ZONE_SLOTS, SOLVER,
+        ACCEPTABLE_ITER, HEADING_TERM,
         HEADING_FIELD, UNIFORM_HEADINGS, HEADING_PATCH_SPACING_M, APPROACH_TURNS,
         APPROACH_BLEND_TURNS, SIGHT_MARGIN_M, SIGHT_SOFTNESS_M, INTERCEPT_ITER,
-        INTERCEPT_DAMPING, BOX_UNTIL_ARRIVAL, DUBINS_CELL_M, DUBINS_EXTENT_TURNS, DUBINS_SMOOTH_M,
-        ARRIVAL_MARGIN_M, ARRIVAL_SOFTNESS_M,
+        INTERCEPT_DAMPING, BOX_MARGIN_M, TURN_ROOM_MARGIN_M, TURN_ROOM_FREE_TURNS,
+        DUBINS_CELL_M, DUBINS_EXTENT_TURNS, DUBINS_SMOOTH_M, ARRIVAL_MARGIN_M,
+        ARRIVAL_SOFTNESS_M,
     ], sort_keys=True)
 
 
@@ -508,10 +568,29 @@ class SkytetherHorizon:
         """The map zone index held by each zone slot (−1: empty)."""
         self.lateral = lateral_params(request)
         """The lateral model's parameters the route candidate's pursuit rolls out (eq. 24, 48)."""
+        st = request.map.base_stations
+        self._stations = np.array([[s.x_m for s in st], [s.y_m for s in st],
+                                   [s.coverage_radius_m for s in st]], dtype=float).reshape(3, -1)
+        b = request.map.bounds
+        self.area = (b.x_min_m, b.x_max_m, b.y_min_m, b.y_max_m)
+        veh = request.vehicle
+        self.turn = (ground_turn_radius_max(request),
+                     2.0 * veh.roll_time_constant_s * (veh.airspeed_m_s + request.wind.speed_m_s))
+        """The largest ground turn radius and the roll-in distance of the horizon's terminal
+        room-to-turn rows."""
         self.solves = 0
         self.route_tried = 0
         self.route_taken = 0
         """Route candidates solved, and kept (ROUTE_CANDIDATE)."""
+
+    def station_slots(self, x: float, y: float) -> Array:
+        """The STATION_SLOTS stations whose coverage comes nearest (x, y): rows x, y, radius
+        (the others lie beyond the horizon's reach, where their coverage term vanishes)."""
+        st = self._stations
+        if st.shape[1] <= STATION_SLOTS:
+            return st
+        gap = np.hypot(st[0] - x, st[1] - y) - st[2]
+        return st[:, np.argsort(gap)[:STATION_SLOTS]]
 
     def zone_slots(self, x: float, y: float) -> tuple[Array, list[int]]:
         """The K zones the horizon can reach, nearest first, in *stable* slots: rows x, y,
@@ -567,9 +646,10 @@ class SkytetherHorizon:
         head = np.concatenate([head[k:], np.repeat(head[-1:], min(k, n_blocks), axis=0)])
         return np.concatenate([head.ravel(), tail])
 
-    def seed(self, states: Array, roll: Array, t0: float) -> None:
-        self.failures += 1
-        """Use a given horizon (a fallback) as the next warm start; multipliers are dropped."""
+    def seed(self, states: Array, roll: Array, t0: float, cold: bool = True) -> None:
+        """Use a given horizon (a fallback, ``cold``: the next solve is a cold one; or a
+        capture) as the next warm start; multipliers are dropped."""
+        self.failures += int(cold)
         self._z = self.nlp.pack(states, roll, float(roll[0]) if roll.size else 0.0)
         self._t0 = t0
         self._lam_g = None
@@ -592,7 +672,7 @@ class SkytetherHorizon:
             guess = nlp.pack(nlp.simulate(x0, roll, self.request.wind.components_m_s), roll,
                              u_prev)
             if self._lam_g is not None and self._lam_x is not None:
-                lam_g = self._shift(self._lam_g, k, NXS + ZONE_SLOTS, self.M)
+                lam_g = self._shift(self._lam_g, k, NXS + ZONE_SLOTS + BOX_ROWS, self.M)
                 lam_x = self._shift(self._lam_x, k, BLOCK, self.M)
         else:
             # cold: straight-ahead guess
@@ -605,7 +685,7 @@ class SkytetherHorizon:
             guess = nlp.pack(st, np.zeros(self.M), u_prev)
         zones, changed = self.zone_slots(float(x0[0]), float(x0[1]))
         if lam_g is not None and changed:  # a slot's new zone starts without a multiplier
-            rows = np.arange(self.M + 1)[:, None] * (NXS + ZONE_SLOTS) + NXS
+            rows = np.arange(self.M + 1)[:, None] * (NXS + ZONE_SLOTS + BOX_ROWS) + NXS
             rows[-1] -= NXS  # the last stage has no dynamics rows
             lam_g = lam_g.copy()
             lam_g[(rows + np.asarray(changed)[None, :]).ravel()] = 0.0
@@ -619,6 +699,7 @@ class SkytetherHorizon:
             x0, self.request.wind.components_m_s, self.weights,
             (self.request.target.x_m, self.request.target.y_m),
             zones, (ox, oy), vals, hvals, (hox, hoy),
+            self.station_slots(float(x0[0]), float(x0[1])), self.area, self.turn,
         )
         cold = self.failures > 0
         res, z, lg, lx = nlp.solve(p, u_prev, guess, None if cold else lam_g,

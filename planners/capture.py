@@ -1,0 +1,215 @@
+"""Target capture with a guarantee: flights that provably enter the arrival disc.
+
+Near the target the receding-horizon NLP is not left to find the arrival disc by itself: a
+6 s horizon that passes beside the target, ending with it behind, has no gradient left towards
+it, and the next horizons circle it. Instead, within ``capture_from_m`` of the target every
+replan knows a *capture*: roll commands on the planner's node grid, flown by the lateral model
+(eq. 24, 28–29 with the steady wind, RK4), that enter the arrival disc (shrunk by
+``DISC_MARGIN_M``) while keeping out of every inflated zone (eq. 50) and inside the area
+(eq. 49), and its cost J = Σ (W_o1 + W_o2 · o(p)) Δt up to the arrival (eq. 37 in seconds, o the
+outage indicator of eq. 31–33).
+
+The candidates, simulated together (vectorised over candidates):
+
+- *pursuit*: the ground track steered at the target, φ_cmd = sat(K_η · η), η the angle from
+  the ground track to the target's bearing (a turn at the bank limit, then straight);
+- *go-arounds*: a constant command (wings level, or either bank limit) held for a while, then
+  pursuit: what a pilot flies when the target lies inside the turning circle;
+- *committed*: the rest of the capture flown since the last replan, then pursuit. Its cost falls
+  by the cost of the time flown at every replan, so the committed cost is a decreasing
+  measure and the flight cannot circle (docs/formulation.md, planner §5);
+- *given prefixes*: e.g. the NLP's horizon, continued by pursuit: the planner flies the NLP's
+  plan only if it captures too and costs no more than the best capture.
+
+Pure: numpy and the lateral model; no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planners.escape import AREA_MARGIN_M, lateral_params
+from schemas.mission import MissionRequest, ObjectiveWeights
+from simulator.lateral import G, LateralState
+
+Array = NDArray[np.float64]
+
+DISC_MARGIN_M = 2.0
+"""A capture must come this much inside the arrival radius."""
+ZONE_MARGIN_M = 0.3
+"""... and keep this much beyond r_area + r_uav at every sub-step (the planner's plan check)."""
+SUB_STEPS = 2
+"""RK4 sub-steps per node interval (0.125 s at the 0.25 s node step)."""
+GAIN = 2.0
+"""Pursuit gain K_η (rad of bank per rad of track error): saturates beyond 15° of error."""
+HOLDS_S = (2.0, 4.0, 7.0, 10.0)
+"""Go-around hold times."""
+MAX_S = 120.0
+"""A capture must arrive within this."""
+COMMIT_TOL_S = 0.25
+"""The NLP's plan is flown instead of the best capture when its cost (plan, then pursuit) is at
+most this much (W_o1·s + W_o2·s) above the capture's: the NLP's plan is the better judge of
+connectivity, the capture the guarantee of arrival."""
+
+
+@dataclass(frozen=True)
+class CapturePlan:
+    """A capture from a state: commands on the node grid until arrival, its cost and arrival
+    time (s from the state), and which candidate it was."""
+
+    cmds: Array
+    cost_s: float
+    arrive_s: float
+    kind: str
+
+
+def capture_from_m(request: MissionRequest) -> float:
+    """Captures are planned within this distance of the target: four still-air turn radii plus
+    the wind's drift over the horizon."""
+    ps = request.planner
+    horizon_s = ps.horizon_steps * ps.step_s
+    return 4.0 * request.vehicle.turn_radius_m + horizon_s * request.wind.speed_m_s
+
+
+class Capture:
+    """The capture candidates of one mission (its map, vehicle, wind and weights)."""
+
+    def __init__(self, request: MissionRequest, weights: ObjectiveWeights, dt: float) -> None:
+        self.request = request
+        self.w1, self.w2 = weights.w_target, weights.w_connectivity
+        self.dt = dt
+        self.params = lateral_params(request)
+        self.wx, self.wy = request.wind.components_m_s
+        t = request.target
+        self.tx, self.ty = t.x_m, t.y_m
+        self.r_disc = max(1.0, request.planner.arrival_radius_m - DISC_MARGIN_M)
+        self.reach_m = capture_from_m(request)
+        r_uav = request.vehicle.safety_radius_m
+        zones = [z for z in request.map.no_fly_zones
+                 if math.hypot(z.x_m - t.x_m, z.y_m - t.y_m) - z.radius_m
+                 < 2.5 * self.reach_m + 200.0]
+        self.zx = np.array([z.x_m for z in zones])
+        self.zy = np.array([z.y_m for z in zones])
+        self.zr = np.array([z.radius_m + r_uav + ZONE_MARGIN_M for z in zones])
+        st = request.map.base_stations
+        self.sx = np.array([s.x_m for s in st])
+        self.sy = np.array([s.y_m for s in st])
+        self.sr2 = np.array([s.coverage_radius_m**2 for s in st])
+        b = request.map.bounds
+        m = AREA_MARGIN_M / 2
+        self.box = (b.x_min_m + m, b.x_max_m - m, b.y_min_m + m, b.y_max_m - m)
+        lim = self.params.bank_limit_rad
+        self.prefixes: list[tuple[str, Array]] = [("pursuit", np.zeros(0))]
+        for u, name in ((0.0, "straight"), (lim, "left"), (-lim, "right")):
+            for h in HOLDS_S:
+                n = round(h / dt)
+                self.prefixes.append((f"{name} {h:g} s, then pursuit", np.full(n, u)))
+
+    def near(self, state: LateralState) -> bool:
+        return math.hypot(state.x_m - self.tx, state.y_m - self.ty) <= self.reach_m
+
+    def best(self, state: LateralState, extra: list[tuple[str, Array]] | None = None
+             ) -> tuple[CapturePlan | None, dict[str, CapturePlan | None]]:
+        """The cheapest capture from ``state`` among the standard candidates and ``extra``
+        prefixes (each continued by pursuit), and what became of each ``extra`` one (None: it
+        does not capture safely, or costs more than the cheapest plus ``COMMIT_TOL_S``)."""
+        cands = self.prefixes + list(extra or [])
+        plans = self._simulate(state, cands)
+        ok = [p for p in plans if p is not None]
+        named = {name: plan for (name, _c), plan in
+                 zip(cands[len(self.prefixes):], plans[len(self.prefixes):], strict=True)}
+        return (min(ok, key=lambda p: p.cost_s) if ok else None), named
+
+    # -- the vectorised simulation ---------------------------------------------------------
+    def _simulate(self, s: LateralState, cands: list[tuple[str, Array]]
+                  ) -> list[CapturePlan | None]:
+        K = len(cands)
+        p = self.params
+        v, tau, lim = p.airspeed_m_s, p.roll_time_constant_s, p.bank_limit_rad
+        wx, wy = self.wx, self.wy
+        L = max(c.size for _n, c in cands)
+        pre = np.full((K, max(L, 1)), np.nan)
+        for i, (_n, c) in enumerate(cands):
+            pre[i, : c.size] = c
+        x = np.full(K, s.x_m)
+        y = np.full(K, s.y_m)
+        psi = np.full(K, s.psi_rad)
+        phi = np.full(K, s.phi_rad)
+        alive = np.ones(K, dtype=bool)
+        arrive = np.full(K, np.nan)
+        cost = np.zeros(K)
+        best_cost = math.inf
+        n_max = math.ceil(MAX_S / self.dt)
+        cmds = np.zeros((K, n_max))
+        h = self.dt / SUB_STEPS
+        x0b, x1b, y0b, y1b = self.box
+
+        def f(psi_: Array, phi_: Array, u_: Array) -> tuple[Array, Array, Array, Array]:
+            return (v * np.cos(psi_) + wx, v * np.sin(psi_) + wy, G * np.tan(phi_) / v,
+                    (u_ - phi_) / tau)
+
+        for k in range(n_max):
+            if not alive.any():
+                break
+            # the command over this interval: the prefix, else pursuit of the target
+            u = pre[:, k] if k < pre.shape[1] else np.full(K, np.nan)
+            free = np.isnan(u)
+            if free.any():
+                eta = (np.arctan2(self.ty - y, self.tx - x)
+                       - np.arctan2(v * np.sin(psi) + wy, v * np.cos(psi) + wx))
+                eta = (eta + math.pi) % (2 * math.pi) - math.pi
+                u = np.where(free, np.clip(GAIN * eta, -lim, lim), u)
+            u = np.clip(u, -lim, lim)
+            cmds[:, k] = u
+            for j in range(SUB_STEPS):
+                k1 = f(psi, phi, u)
+                k2 = f(psi + h / 2 * k1[2], phi + h / 2 * k1[3], u)
+                k3 = f(psi + h / 2 * k2[2], phi + h / 2 * k2[3], u)
+                k4 = f(psi + h * k3[2], phi + h * k3[3], u)
+                nx = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+                ny = y + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+                psi = psi + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+                phi = phi + h / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
+                # arrival: the segment passes within the shrunk disc (cannot be overflown)
+                dx, dy = nx - x, ny - y
+                l2 = np.maximum(dx * dx + dy * dy, 1e-12)
+                tt = np.clip(((self.tx - x) * dx + (self.ty - y) * dy) / l2, 0.0, 1.0)
+                hit = alive & (np.hypot(x + tt * dx - self.tx, y + tt * dy - self.ty)
+                               <= self.r_disc)
+                mx, my = 0.5 * (x + nx), 0.5 * (y + ny)
+                rate = self.w1 + self.w2 * self._outage(mx, my)
+                cost = cost + np.where(alive, rate * h * np.where(hit, tt, 1.0), 0.0)
+                t_now = k * self.dt + (j + 1) * h
+                arrive = np.where(hit, t_now - h * (1 - tt), arrive)
+                alive &= ~hit
+                if hit.any():
+                    best_cost = min(best_cost, float(cost[hit].min()))
+                # a candidate already dearer than an arrived one plus the tolerance cannot win
+                alive &= cost <= best_cost + COMMIT_TOL_S
+                x, y = nx, ny
+                bad = (x < x0b) | (x > x1b) | (y < y0b) | (y > y1b)
+                if self.zx.size:
+                    bad |= (np.hypot(x[:, None] - self.zx, y[:, None] - self.zy)
+                            < self.zr).any(axis=1)
+                alive &= ~bad
+        out: list[CapturePlan | None] = []
+        for i, (name, _c) in enumerate(cands):
+            if np.isnan(arrive[i]) or cost[i] > best_cost + COMMIT_TOL_S:
+                out.append(None)
+                continue
+            n = max(1, math.ceil(arrive[i] / self.dt - 1e-9))
+            out.append(CapturePlan(cmds[i, :n].copy(), float(cost[i]), float(arrive[i]), name))
+        return out
+
+    def _outage(self, x: Array, y: Array) -> Array:
+        if self.sx.size == 0:
+            return np.ones_like(x)
+        inside = ((x[:, None] - self.sx) ** 2 + (y[:, None] - self.sy) ** 2 <= self.sr2)
+        return np.asarray(1.0 - inside.any(axis=1), dtype=float)
+
+
+__all__ = ["COMMIT_TOL_S", "Capture", "CapturePlan", "capture_from_m"]

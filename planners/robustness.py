@@ -1,0 +1,330 @@
+"""Missions no tuning has seen, and how each flight is judged (benchmarks/robustness.py).
+
+``random_mission(seed)`` draws one mission a user may send: an area of any size and place,
+stations from none to dense, zone fields from none to dense (some zones large), start and target
+anywhere in the area at least ``MIN_GAP_M`` apart, the target often placed within one to three
+turn radii of a zone (behind it, seen from the start) or of the area's edge, any start heading
+(also straight away from the target or at the nearest edge), wind 0–14 m/s from any direction,
+the paper's three weight steps or an AHP judgment, and a ``max_outage_s`` bound on some.
+
+Each flight is judged against its own reference: the flyable envelope's objective at the
+flight's weights, J_ref = min(J of the heading lattice's optimal route at those weights (full
+bank, planners/heading_lattice.py), J of the continuous least-time flight (planners/min_time.py)),
+with J = W_o1 · flight time + W_o2 · disconnection time (eq. 37, in seconds). Under
+``max_outage_s`` only references that meet the bound count. The heading history gives the
+loop test: the flight's total turning beyond its reference route's, in full circles.
+
+Pure: numpy and the planners; no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse.csgraph import dijkstra
+
+from planners.ahp import resolve_weights
+from planners.escape import check_start_escape
+from planners.guidance import GuidanceInfeasible, _path, _route_figures
+from planners.heading_lattice import NK, THETA, _flyable_start, fly_min_time, ground_track
+from schemas.mission import (
+    AhpJudgment,
+    BaseStation,
+    Bounds,
+    GeodeticOrigin,
+    MissionMap,
+    MissionRequest,
+    NoFlyZone,
+    ObjectiveWeights,
+    PlannerSettings,
+    Point2,
+    StartPose,
+    VehicleSpec,
+    WindSpec,
+)
+
+Array = NDArray[np.float64]
+T = TypeVar("T")
+
+MIN_GAP_M = 300.0
+"""Least distance between start and target."""
+MAX_WIND_M_S = 14.0
+STEPS = ((0.1, 0.9), (0.3, 0.7), (0.99, 0.01))
+"""The paper's Table 2 weight steps (W_o1, W_o2)."""
+SAATY = (1 / 9, 1 / 7, 1 / 5, 1 / 3, 1.0, 3.0, 5.0, 7.0, 9.0)
+ORIGIN = GeodeticOrigin(lat_deg=39.7508, lon_deg=30.4819, alt_m=800.0)
+
+
+@dataclass(frozen=True)
+class Drawn:
+    """A drawn mission and the labels of how it was drawn."""
+
+    seed: int
+    request: MissionRequest
+    tags: tuple[str, ...]
+
+
+def _choice(rng: np.random.Generator, items: tuple[T, ...], p: tuple[float, ...]) -> T:
+    return items[int(rng.choice(len(items), p=np.asarray(p) / sum(p)))]
+
+
+def _area(rng: np.random.Generator, tags: list[str]) -> Bounds:
+    kind = str(_choice(rng, ("paper", "wide", "tall", "small", "large"),
+                       (0.4, 0.15, 0.15, 0.15, 0.15)))
+    w, h = {"paper": (1000.0, 1000.0),
+            "wide": (float(rng.uniform(1300, 1800)), float(rng.uniform(600, 900))),
+            "tall": (float(rng.uniform(600, 900)), float(rng.uniform(1300, 1800))),
+            "small": (float(rng.uniform(600, 800)), float(rng.uniform(600, 800))),
+            "large": (float(rng.uniform(1300, 1600)), float(rng.uniform(1300, 1600)))}[kind]
+    tags.append(f"area:{kind}")
+    x0 = round(float(rng.uniform(-1500, 500)), 1)
+    y0 = round(float(rng.uniform(-1500, 500)), 1)
+    return Bounds(x_min_m=x0, x_max_m=round(x0 + w, 1), y_min_m=y0, y_max_m=round(y0 + h, 1))
+
+
+def _stations(rng: np.random.Generator, b: Bounds, tags: list[str]) -> list[BaseStation]:
+    density = float(_choice(rng, (0.0, 2.0, 8.0, 26.0, 45.0), (0.1, 0.15, 0.2, 0.4, 0.15)))
+    area = (b.x_max_m - b.x_min_m) * (b.y_max_m - b.y_min_m) / 1e6
+    n = round(density * area)
+    radius = float(_choice(rng, (60.0, float(rng.uniform(40, 150))), (0.6, 0.4)))
+    tags.append(f"stations:{n}")
+    return [BaseStation(id=f"bs{i:02d}", x_m=round(float(rng.uniform(b.x_min_m, b.x_max_m)), 2),
+                        y_m=round(float(rng.uniform(b.y_min_m, b.y_max_m)), 2),
+                        coverage_radius_m=round(radius, 1)) for i in range(n)]
+
+
+def _zones(rng: np.random.Generator, b: Bounds, stations: list[BaseStation],
+           tags: list[str]) -> list[NoFlyZone]:
+    density = float(_choice(rng, (0.0, 8.0, 30.0, 30.0, 60.0, 100.0),
+                            (0.08, 0.17, 0.25, 0.2, 0.2, 0.1)))
+    area = (b.x_max_m - b.x_min_m) * (b.y_max_m - b.y_min_m) / 1e6
+    n = round(density * area)
+    big = bool(rng.random() < 0.25)
+    tags.append(f"zones:{n}{'+big' if big else ''}")
+    zones: list[NoFlyZone] = []
+    for _ in range(40 * n):
+        if len(zones) >= n:
+            break
+        x = round(float(rng.uniform(b.x_min_m, b.x_max_m)), 2)
+        y = round(float(rng.uniform(b.y_min_m, b.y_max_m)), 2)
+        covered = any(math.hypot(x - s.x_m, y - s.y_m) <= s.coverage_radius_m for s in stations)
+        r = 25.0 if covered else 15.0
+        if big and rng.random() < 0.15:
+            r = float(rng.uniform(40, 110))
+        if any(math.hypot(x - z.x_m, y - z.y_m) < r + z.radius_m for z in zones):
+            continue
+        zones.append(NoFlyZone(id=f"nfz{len(zones):03d}", x_m=x, y_m=y, radius_m=round(r, 1)))
+    return zones
+
+
+def _free(x: float, y: float, b: Bounds, zones: list[NoFlyZone], clear_m: float) -> bool:
+    return b.contains(x, y) and all(
+        math.hypot(x - z.x_m, y - z.y_m) > z.radius_m + clear_m for z in zones)
+
+
+def _target(rng: np.random.Generator, b: Bounds, zones: list[NoFlyZone], start: Point2,
+            R: float, tags: list[str]) -> Point2 | None:
+    mode = str(_choice(rng, ("anywhere", "behind_zone", "near_zone", "near_edge"),
+                       (0.35, 0.25, 0.15, 0.25)))
+    if mode in ("behind_zone", "near_zone") and not zones:
+        mode = "anywhere"
+    for _ in range(400):
+        if mode == "anywhere":
+            x = float(rng.uniform(b.x_min_m, b.x_max_m))
+            y = float(rng.uniform(b.y_min_m, b.y_max_m))
+        elif mode in ("behind_zone", "near_zone"):
+            z = zones[int(rng.integers(len(zones)))]
+            if mode == "behind_zone":  # the zone between the approach and the target
+                bearing = math.atan2(z.y_m - start.y_m, z.x_m - start.x_m)
+                bearing += float(rng.uniform(-0.6, 0.6))
+            else:
+                bearing = float(rng.uniform(-math.pi, math.pi))
+            d = z.radius_m + float(rng.uniform(1.0, 3.0)) * R
+            x, y = z.x_m + d * math.cos(bearing), z.y_m + d * math.sin(bearing)
+        else:  # within one to three turn radii of an edge (sometimes nearer)
+            d = float(rng.uniform(1.0, 3.0) * R if rng.random() < 0.7 else rng.uniform(16, R))
+            edge = int(rng.integers(4))
+            u = float(rng.random())
+            x = b.x_min_m + d if edge == 0 else b.x_max_m - d if edge == 1 else (
+                b.x_min_m + u * (b.x_max_m - b.x_min_m))
+            y = b.y_min_m + d if edge == 2 else b.y_max_m - d if edge == 3 else (
+                b.y_min_m + u * (b.y_max_m - b.y_min_m))
+        if (_free(x, y, b, zones, 8.0)
+                and math.hypot(x - start.x_m, y - start.y_m) >= MIN_GAP_M):
+            tags.append(f"target:{mode}")
+            return Point2(x_m=round(x, 2), y_m=round(y, 2))
+    return None
+
+
+def _heading(rng: np.random.Generator, b: Bounds, start: Point2, target: Point2,
+             tags: list[str]) -> float:
+    mode = str(_choice(rng, ("any", "away", "edge"), (0.6, 0.2, 0.2)))
+    tags.append(f"heading:{mode}")
+    if mode == "away":
+        h = math.atan2(start.y_m - target.y_m, start.x_m - target.x_m)
+    elif mode == "edge":
+        gaps = [start.x_m - b.x_min_m, b.x_max_m - start.x_m, start.y_m - b.y_min_m,
+                b.y_max_m - start.y_m]
+        h = (math.pi, 0.0, -math.pi / 2, math.pi / 2)[int(np.argmin(gaps))]
+        h += float(rng.uniform(-0.4, 0.4))
+    else:
+        h = float(rng.uniform(-math.pi, math.pi))
+    return round(math.degrees(h), 2)
+
+
+def _probe(b: Bounds, stations: list[BaseStation], zones: list[NoFlyZone], start: Point2,
+           target: Point2, heading: float, vehicle: VehicleSpec, wind: WindSpec
+           ) -> MissionRequest:
+    return MissionRequest(
+        mission_id="probe", vehicle_id="uav1",
+        start=StartPose(x_m=start.x_m, y_m=start.y_m, heading_deg=heading), target=target,
+        map=MissionMap(bounds=b, base_stations=stations, no_fly_zones=zones), vehicle=vehicle,
+        wind=wind)
+
+
+def random_mission(seed: int) -> Drawn:
+    """One seeded mission of the robustness benchmark (see the module docstring)."""
+    rng = np.random.default_rng([seed, 0x5EED])
+    tags: list[str] = []
+    vehicle = VehicleSpec()
+    R = vehicle.turn_radius_m
+    for _attempt in range(50):
+        tags.clear()
+        b = _area(rng, tags)
+        stations = _stations(rng, b, tags)
+        zones = _zones(rng, b, stations, tags)
+        start = None
+        for _ in range(400):
+            x = float(rng.uniform(b.x_min_m, b.x_max_m))
+            y = float(rng.uniform(b.y_min_m, b.y_max_m))
+            if _free(x, y, b, zones, vehicle.safety_radius_m + 1.0):
+                start = Point2(x_m=round(x, 2), y_m=round(y, 2))
+                break
+        if start is None:
+            continue
+        target = _target(rng, b, zones, start, R, tags)
+        if target is None:
+            continue
+        calm = rng.random() < 0.2
+        wind = WindSpec(speed_m_s=0.0 if calm else round(float(rng.uniform(0, MAX_WIND_M_S)), 2),
+                        towards_deg=round(float(rng.uniform(-180, 180)), 1))
+        tags.append(f"wind:{wind.speed_m_s:.0f}")
+        heading = _heading(rng, b, start, target, tags)
+        # half the poses no flight can leave stay (they test the refusal); the others are
+        # drawn again, as a user would turn a start heading that points out of the area
+        keep = bool(rng.random() < 0.5)
+        for _ in range(0 if keep else 8):
+            probe = _probe(b, stations, zones, start, target, heading, vehicle, wind)
+            if check_start_escape(probe) is None:
+                break
+            tags.pop()
+            heading = _heading(rng, b, start, target, tags)
+        weights: ObjectiveWeights | None = None
+        ahp: AhpJudgment | None = None
+        if rng.random() < 0.6:
+            w = STEPS[int(rng.integers(3))]
+            weights = ObjectiveWeights(w_target=w[0], w_connectivity=w[1])
+            tags.append(f"weights:{w[0]}")
+        else:
+            ahp = AhpJudgment(dh_over_bsh=SAATY[int(rng.integers(len(SAATY)))])
+            tags.append(f"ahp:{ahp.dh_over_bsh:.3g}")
+        outage = None
+        if stations and rng.random() < 0.15:
+            outage = round(float(rng.uniform(8, 40)), 1)
+            tags.append(f"max_outage:{outage:g}")
+        req = MissionRequest(
+            mission_id=f"robust-{seed}", vehicle_id="uav1",
+            start=StartPose(x_m=start.x_m, y_m=start.y_m, heading_deg=heading),
+            target=target, weights=weights, ahp=ahp, wind=wind,
+            map=MissionMap(bounds=b, origin=ORIGIN, base_stations=stations, no_fly_zones=zones),
+            vehicle=vehicle, planner=PlannerSettings(max_outage_s=outage),
+        )
+        return Drawn(seed, req, tuple(tags))
+    raise RuntimeError(f"seed {seed}: could not draw a mission")
+
+
+# -- the reference ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Reference:
+    """The flight's reference: objective, its flight and disconnection time, which source, and
+    the reference route's total turning (rad) from the start heading."""
+
+    objective_s: float
+    flight_time_s: float
+    disconnection_time_s: float
+    source: str
+    turning_rad: float
+    least_time_found: bool
+    """Whether the continuous least-time flight (which stays inside the area and out of the
+    zones) was found: a flight that stays inside exists."""
+
+
+def objective(w: ObjectiveWeights, flight_s: float, disconnection_s: float) -> float:
+    """J = W_o1 · flight time + W_o2 · disconnection time (eq. 37 in seconds)."""
+    return w.w_target * flight_s + w.w_connectivity * disconnection_s
+
+
+def _state_turning(states: list[int], track0: float) -> float:
+    """Total absolute turning of a heading-lattice route's track directions θ_k, from the
+    start's ground track."""
+    seq = np.unwrap(np.concatenate([[track0], THETA[np.asarray(states, dtype=np.int64) % NK]]))
+    return float(np.abs(np.diff(seq)).sum())
+
+
+def turning_rad(psi: Array) -> float:
+    """Total absolute turning of a heading history (rad)."""
+    return float(np.abs(np.diff(np.unwrap(np.asarray(psi, float)))).sum())
+
+
+def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: float = 2.0
+              ) -> Reference:
+    """J_ref of the module docstring; raises GuidanceInfeasible when the lattice finds no
+    flyable route from the start state."""
+    w = resolve_weights(request)
+    lat, start, goals, extra = _flyable_start(request, spacing_m, margin_m)
+    bound = request.planner.max_outage_s
+    track0 = ground_track(math.radians(request.start.heading_deg),
+                          request.vehicle.airspeed_m_s, *request.wind.components_m_s)
+    cands: list[tuple[float, float, float, str, float]] = []
+    multipliers = range(11) if bound is not None else range(1)
+    for j in multipliers:
+        wc = w.w_connectivity * 2.0**j if (w.w_connectivity or not j) else 0.01 * 2.0**j
+        dist, pred = dijkstra(lat.matrix(w.w_target, wc + 1e-4), indices=start,
+                              return_predecessors=True)
+        if not np.isfinite(dist[goals]).any():
+            raise GuidanceInfeasible("target: no flyable route from the start state")
+        goal = int(goals[np.argmin(dist[goals])])
+        nodes = _path(pred, start, goal, forward=True)
+        f = _route_figures(lat, nodes)
+        if bound is not None and f.longest_outage_s > bound:
+            continue
+        cands.append((objective(w, f.flight_time_s + extra, f.disconnection_time_s),
+                      f.flight_time_s + extra, f.disconnection_time_s, "lattice",
+                      _state_turning(nodes, track0)))
+        if bound is not None:
+            break
+    # the least-time flight from the lattice's shortest route
+    dist, pred = dijkstra(lat.matrix(1.0, 1e-4), indices=start, return_predecessors=True)
+    goal = int(goals[np.argmin(dist[goals])])
+    nodes = _path(pred, start, goal, forward=True)
+    px, py = lat.xy(np.asarray(nodes) // NK)
+    ls = fly_min_time(request, px, py, float(dist[goal]) + extra)
+    if ls is not None:
+        m = ls.metrics
+        if bound is None or m.longest_outage_s <= bound:
+            cands.append((objective(w, m.flight_time_s, m.disconnection_time_s),
+                          m.flight_time_s, m.disconnection_time_s, "least_time",
+                          turning_rad(ls.psi_rad)))
+    if not cands:  # nothing meets the outage bound: judge against the unconstrained optimum
+        return reference(request.model_copy(update={"planner": request.planner.model_copy(
+            update={"max_outage_s": None})}), spacing_m=spacing_m, margin_m=margin_m)
+    best = min(cands, key=lambda c: c[0])
+    return Reference(best[0], best[1], best[2], best[3], best[4], ls is not None)
+
+
+__all__ = ["MIN_GAP_M", "Drawn", "Reference", "objective", "random_mission", "reference",
+           "turning_rad"]
