@@ -1,6 +1,7 @@
 """The Skytether contract: pydantic models of every message and file. Imports nothing of ours."""
 
-from schemas.common import SCHEMA_VERSION, FieldError, first_error
+from schemas.common import SCHEMA_VERSION, FieldError, field_errors, first_error
+from schemas.console import ConsoleCommand, ConsoleReply, FieldProblem
 from schemas.messages import (
     TERMINAL_STATES,
     ErrorReply,
@@ -35,8 +36,11 @@ __all__ = [
     "AhpJudgment",
     "BaseStation",
     "Bounds",
+    "ConsoleCommand",
+    "ConsoleReply",
     "ErrorReply",
     "FieldError",
+    "FieldProblem",
     "GeodeticOrigin",
     "HorizonState",
     "MissionMap",
@@ -55,6 +59,7 @@ __all__ = [
     "VehicleSpec",
     "Waypoint",
     "WindSpec",
+    "field_errors",
     "first_error",
 ]
 
@@ -67,5 +72,7 @@ EXPORTED_MODELS = {
     "MissionRecord": MissionRecord,
     "ErrorReply": ErrorReply,
     "MissionMetrics": MissionMetrics,
+    "ConsoleCommand": ConsoleCommand,
+    "ConsoleReply": ConsoleReply,
 }
 """Models whose JSON Schema is committed under ``schemas/json/``."""

@@ -43,24 +43,31 @@ class FieldError(ValueError):
         self.field = field
 
 
-def first_error(exc: Exception) -> tuple[str | None, str]:
-    """(field path, reason) of the first problem in a pydantic ``ValidationError``.
+def field_errors(exc: Exception) -> list[tuple[str | None, str]]:
+    """(field path, reason) of every problem in a pydantic ``ValidationError``, in its order.
 
     The field path is dotted (``map.no_fly_zones.3.radius_m``); root errors raised as
     :class:`FieldError` carry their own field.
     """
     errors = getattr(exc, "errors", None)
-    if errors is None:
-        return None, str(exc)
-    items = errors()
+    items = errors() if errors is not None else []
     if not items:
-        return None, str(exc)
-    err = items[0]
-    loc = ".".join(str(p) for p in err.get("loc", ()))
-    cause = (err.get("ctx") or {}).get("error")
-    if isinstance(cause, FieldError):
-        loc = f"{loc}.{cause.field}" if loc else cause.field
-        return loc, str(cause)
-    msg = str(err.get("msg", "invalid"))
-    msg = msg.removeprefix("Value error, ")
-    return (loc or None), msg
+        return [(None, str(exc))]
+    out: list[tuple[str | None, str]] = []
+    for err in items:
+        loc = ".".join(str(p) for p in err.get("loc", ()))
+        cause = (err.get("ctx") or {}).get("error")
+        if isinstance(cause, FieldError):
+            loc = f"{loc}.{cause.field}" if loc else cause.field
+            out.append((loc, str(cause)))
+            continue
+        msg = str(err.get("msg", "invalid"))
+        msg = msg.removeprefix("Value error, ")
+        out.append(((loc or None), msg))
+    return out
+
+
+def first_error(exc: Exception) -> tuple[str | None, str]:
+    """(field path, reason) of the first problem in a pydantic ``ValidationError``
+    (see :func:`field_errors`)."""
+    return field_errors(exc)[0]

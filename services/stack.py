@@ -107,8 +107,10 @@ def up(
     model: str = "gtm",
     workers: int | None = None,
     state_dir: Path = STATE_DIR,
+    console: str | None = None,
 ) -> dict[str, Any]:
-    """Start router, planners, vehicle fleet (and recorder); return the stack description."""
+    """Start router, planners, vehicle fleet (and recorder, and the web console on
+    ``console`` = ``HOST:PORT``); return the stack description."""
     stack_file = state_dir / "stack.json"
     if stack_file.exists():
         raise RuntimeError(f"a stack is already up ({stack_file}); run `skytether down` first")
@@ -164,12 +166,41 @@ def up(
                 )
             )
             expected["recorder"] = 1
+        if console is not None:
+            stack.update(_console_addresses(console))
+            procs.append(
+                spawn(
+                    "console",
+                    "console-0",
+                    ["serve", "console", "--connect", endpoint, "--instance", "console-0",
+                     "--listen", stack["console_listen"], "--foxglove", stack["foxglove_listen"]],
+                    log_dir,
+                )
+            )
+            expected["console"] = 1
         _write(stack_file, stack)
         wait_alive(endpoint, expected)
     except BaseException:
         down(state_dir=state_dir, procs=procs)
         raise
     return stack
+
+
+def _console_addresses(listen: str) -> dict[str, str]:
+    """The console's page and Foxglove addresses: the given port (a free one when it is taken
+    or 0), the Foxglove server on 8765 (or a free port)."""
+    host, _, port_text = listen.rpartition(":")
+    host = host or "127.0.0.1"
+    port = int(port_text or 8080)
+    if port == 0 or not port_is_free(port):
+        port = free_port()
+    fox = 8765 if port_is_free(8765) else free_port()
+    return {
+        "console_listen": f"{host}:{port}",
+        "foxglove_listen": f"{host}:{fox}",
+        "console_url": f"http://{host}:{port}/",
+        "foxglove_url": f"ws://{host}:{fox}",
+    }
 
 
 def _write(stack_file: Path, stack: dict[str, Any]) -> None:

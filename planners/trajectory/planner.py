@@ -19,7 +19,7 @@ from planners.guidance import Guidance, GuidanceInfeasible
 from planners.trajectory.base import BUDGET, Array, HorizonSolution
 from planners.trajectory.fallback import away_turn_sign, rollout, safe_turn, zones_clear
 from schemas.messages import HorizonState, SolveStats
-from schemas.mission import MissionRequest
+from schemas.mission import MissionRequest, ObjectiveWeights
 from simulator.lateral import LateralState
 
 GUIDANCE_MARGIN_M = 8.0
@@ -102,6 +102,13 @@ def _lateral(row: Array) -> LateralState:
     return LateralState(float(row[0]), float(row[1]), float(row[2]), float(row[3]))
 
 
+def guidance_for(request: MissionRequest, weights: ObjectiveWeights) -> Guidance:
+    """The global guidance (cost-to-go field and route) the ``skytether`` preset steers by, with
+    its wind-dependent clearance margin."""
+    margin = GUIDANCE_MARGIN_M + GUIDANCE_MARGIN_PER_WIND_S * request.wind.speed_m_s
+    return Guidance(request, weights, margin_m=margin)
+
+
 class MissionPlanner:
     """Receding-horizon planner of one mission request (preset ``skytether`` or ``paper``)."""
 
@@ -123,8 +130,7 @@ class MissionPlanner:
             from planners.heading_lattice import HeadingField
             from planners.trajectory.skytether_nlp import HEADING_FIELD, SkytetherHorizon
 
-            margin = GUIDANCE_MARGIN_M + GUIDANCE_MARGIN_PER_WIND_S * request.wind.speed_m_s
-            self.guidance = Guidance(request, w, margin_m=margin)
+            self.guidance = guidance_for(request, w)
             self.field = (HeadingField(request, self.guidance.field_weights,
                                        margin_m=HEADING_MARGIN_M) if HEADING_FIELD else None)
             self.horizon = SkytetherHorizon(request, self.guidance, self.weights,

@@ -17,7 +17,7 @@ EXPORT_ANY = f"{ROOT}/export/*"
 MAX_PAYLOAD_BYTES = 1 << 20
 """Larger payloads are refused with ``payload_too_large``."""
 
-ROLES = ("planner", "vehicle", "recorder", "exporter")
+ROLES = ("planner", "vehicle", "recorder", "exporter", "console")
 
 
 def mission(mission_id: str) -> str:

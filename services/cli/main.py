@@ -25,7 +25,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("services.cli.plan_cmd", "fly one mission offline (planner + kinematic vehicle)"),
     "pareto": ("services.cli.plan_cmd", "flight time vs disconnection: weights, presets, envelope"),
     "router": ("services.cli.stack_cmd", "a Zenoh router (a Python session in router mode)"),
-    "serve": ("services.cli.stack_cmd", "run one service: planner, vehicle, recorder or exporter"),
+    "serve": (
+        "services.cli.stack_cmd",
+        "run one service: planner, vehicle, recorder, exporter or console",
+    ),
     "up": ("services.cli.stack_cmd", "start router + services as local processes"),
     "down": ("services.cli.stack_cmd", "stop exactly what `up` started"),
     "submit": ("services.cli.stack_cmd", "submit a mission (and follow it with --wait)"),

@@ -15,7 +15,7 @@ from services.bus.session import default_endpoint
 from services.cli.common import CliError, handles_errors, load_model, print_json
 from services.runner import default_instance, run_router, serve_forever
 
-SERVICES = ("planner", "vehicle", "recorder", "exporter")
+SERVICES = ("planner", "vehicle", "recorder", "exporter", "console")
 MISSIONS_PER_WORKER = 10
 """Default admission limit per solver worker: on 2 cores one planner with 2 workers flew 20
 missions at the 0.25 s replan period with 0-2 misses in ~5,000 solves (benchmarks/load.py,
@@ -68,6 +68,8 @@ def _serve(args: argparse.Namespace) -> int:
             )
             t.start()
             return lambda: t.join(timeout=10.0)
+        if name == "console":
+            return _start_console(session, args, instance)
         raise CliError(f"unknown service {name!r}")
 
     try:
@@ -75,6 +77,41 @@ def _serve(args: argparse.Namespace) -> int:
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
+
+
+def _start_console(session: zenoh.Session, args: argparse.Namespace, instance: str) -> Any:
+    """The web console in a thread of its own event loop; its stop function."""
+    from services.console.server import ConsoleSettings, parse_listen, run_console
+
+    try:
+        host, port = parse_listen(args.listen or "127.0.0.1:8080", 8080)
+        fox = None if args.foxglove == "off" else parse_listen(args.foxglove, 8765)
+    except ValueError as exc:
+        raise CliError(f"--listen/--foxglove: {exc}") from None
+    settings = ConsoleSettings(host=host, port=port, instance=instance,
+                               foxglove_host=fox[0] if fox else None,
+                               foxglove_port=fox[1] if fox else 0)
+    stop, ready = threading.Event(), threading.Event()
+    failed: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            run_console(session, settings, stop, ready)
+        except BaseException as exc:
+            failed.append(exc)
+            ready.set()
+
+    t = threading.Thread(target=run, name="console")
+    t.start()
+    ready.wait(30.0)
+    if failed:
+        raise CliError(f"console: {failed[0]}")
+
+    def stopper() -> None:
+        stop.set()
+        t.join(timeout=10.0)
+
+    return stopper
 
 
 @handles_errors
@@ -89,17 +126,22 @@ def _up(args: argparse.Namespace) -> int:
             recorder=not args.no_recorder,
             out_dir=Path(args.out),
             model=args.model,
+            console=None if args.console == "off" else args.console,
         )
-    except (RuntimeError, TimeoutError) as exc:
+    except (RuntimeError, TimeoutError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
         print_json(
-            {"endpoint": stack["endpoint"], "processes": [p.__dict__ for p in stack["processes"]]}
+            {"endpoint": stack["endpoint"], "console": stack.get("console_url"),
+             "foxglove": stack.get("foxglove_url"),
+             "processes": [p.__dict__ for p in stack["processes"]]}
         )
     else:
         print(f"stack up on {stack['endpoint']}:")
         for p in stack["processes"]:
             print(f"  {p.role:9s} {p.instance:12s} pid {p.pid}  log {p.log}")
+        if stack.get("console_url"):
+            print(f"console: {stack['console_url']}  (Foxglove: {stack['foxglove_url']})")
         print("stop it with `skytether down`")
     return 0
 
@@ -324,7 +366,8 @@ def register(sub: Any) -> None:
     r.add_argument("--config", help="Zenoh config file (json5)")
     r.set_defaults(func=_router)
 
-    s = sub.add_parser("serve", help="run one service: planner, vehicle, recorder or exporter")
+    s = sub.add_parser(
+        "serve", help="run one service: planner, vehicle, recorder, exporter or console")
     s.add_argument("name", choices=SERVICES)
     s.add_argument(
         "--connect",
@@ -360,6 +403,9 @@ def register(sub: Any) -> None:
     s.add_argument("--fix-hz", type=float, default=5.0,
                    help="recorder: rate of the foxglove.LocationFix positions")
     s.add_argument("--autopilot", help="exporter: MAVLink URL, e.g. udp://:14540")
+    s.add_argument("--listen", help="console: HTTP address of the page (default 127.0.0.1:8080)")
+    s.add_argument("--foxglove", default="127.0.0.1:8765",
+                   help="console: address of the Foxglove WebSocket server, or off")
     s.set_defaults(func=_serve)
 
     u = sub.add_parser("up", help="start router + services as local processes")
@@ -369,6 +415,8 @@ def register(sub: Any) -> None:
     u.add_argument("--model", choices=("gtm", "kinematic"), default="gtm")
     u.add_argument("--out", default="out", help="recorder output folder")
     u.add_argument("--no-recorder", action="store_true", help="do not start the recorder")
+    u.add_argument("--console", default="127.0.0.1:8080", metavar="HOST:PORT",
+                   help="web console address (a free port if taken), or off")
     u.add_argument("--json", action="store_true")
     u.set_defaults(func=_up)
 

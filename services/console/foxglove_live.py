@@ -1,0 +1,196 @@
+"""The live bus for the Foxglove app: foxglove-sdk's WebSocket server, fed by the console.
+
+Topics and messages are the recorder's (services/recorder/foxglove.py), so one layout
+(docs/foxglove/skytether.json) works live and on an MCAP log:
+
+| topic | schema | what |
+|---|---|---|
+| ``foxglove/vehicles/{vid}/location`` | foxglove.LocationFix | every telemetry sample in WGS84 |
+| ``foxglove/missions/{id}/map`` | foxglove.GeoJSON | bounds, stations, coverage and zone discs |
+| ``foxglove/missions/{id}/plan_path`` | foxglove.GeoJSON | the newest plan's horizon |
+| ``foxglove/log`` | foxglove.Log | status transitions, warnings, bus errors |
+
+Work is done only for channels a Foxglove client subscribes to; positions and plans are
+converted in one vectorised ENU → WGS84 call per tick (``TICK_S``). The map and the newest plan
+of a mission are sent again to the subscribers of a topic when a client subscribes to it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import foxglove
+import numpy as np
+from foxglove.websocket import ServerListener
+
+from schemas import GeodeticOrigin, MissionRequest
+from services.console.state import Event
+from services.recorder import foxglove as fx
+
+log = logging.getLogger("skytether.console.foxglove")
+
+TICK_S = 0.1
+"""Positions and plans wait at most this long before they are sent to Foxglove."""
+SCHEMAS = {name: foxglove.Schema(name=name, encoding="jsonschema",
+                                 data=json.dumps(schema).encode())
+           for name, schema in fx.WELL_KNOWN.items()}
+LOG_TOPIC = "foxglove/log"
+
+
+def location_topic(vehicle_id: str) -> str:
+    return f"foxglove/vehicles/{vehicle_id}/location"
+
+
+def map_topic(mission_id: str) -> str:
+    return f"foxglove/missions/{mission_id}/map"
+
+
+def plan_topic(mission_id: str) -> str:
+    return f"foxglove/missions/{mission_id}/plan_path"
+
+
+class _Listener(ServerListener):
+    """Marks latched topics (map, plan) to be sent again when a client subscribes."""
+
+    def __init__(self, owner: FoxgloveLive) -> None:
+        self.owner = owner
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        with self.owner.lock:
+            self.owner.resend.add(str(channel.topic))
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        return None
+
+
+@dataclass
+class _Mission:
+    request: MissionRequest
+    origin: GeodeticOrigin
+    vehicle_id: str
+
+
+@dataclass
+class FoxgloveLive:
+    """Owns a foxglove Context (only our channels) and its WebSocket server."""
+
+    host: str
+    port: int
+    context: Any = None
+    server: Any = None
+    channels: dict[str, Any] = field(default_factory=dict)
+    latched: dict[str, bytes] = field(default_factory=dict)
+    resend: set[str] = field(default_factory=set)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    missions: dict[str, _Mission] = field(default_factory=dict)
+    fixes: list[tuple[str, float, float, float]] = field(default_factory=list)
+    plans: dict[str, list[list[float]]] = field(default_factory=dict)
+    last_plan: dict[str, list[list[float]]] = field(default_factory=dict)
+    sent: dict[str, int] = field(default_factory=lambda: {"fixes": 0, "maps": 0, "plans": 0,
+                                                           "logs": 0})
+
+    def start(self) -> None:
+        self.context = foxglove.Context()
+        self.server = foxglove.start_server(
+            name="skytether", host=self.host, port=self.port, context=self.context,
+            server_listener=_Listener(self))
+        self.port = int(self.server.port)
+        self._channel(LOG_TOPIC, "foxglove.Log")
+
+    def stop(self) -> None:
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def _channel(self, topic: str, schema: str) -> Any:
+        ch = self.channels.get(topic)
+        if ch is None:
+            ch = self.channels[topic] = foxglove.Channel(
+                topic, schema=SCHEMAS[schema], message_encoding="json", context=self.context)
+        return ch
+
+    def _send(self, topic: str, schema: str, payload: bytes, latch: bool = False) -> None:
+        ch = self._channel(topic, schema)
+        if latch:
+            with self.lock:
+                self.latched[topic] = payload
+        if ch.has_sinks():
+            ch.log(payload, log_time=time.time_ns())
+
+    # ------------------------------------------------------------------ inputs
+    def learn(self, request: MissionRequest) -> None:
+        origin = request.map.origin
+        if origin is None or request.mission_id in self.missions:
+            return  # no place on the Earth: nothing Foxglove's map can show
+        self.missions[request.mission_id] = _Mission(request, origin, request.vehicle_id)
+        self._channel(location_topic(request.vehicle_id), "foxglove.LocationFix")
+        self._channel(plan_topic(request.mission_id), "foxglove.GeoJSON")
+        doc = fx.map_display(request.map)
+        self._send(map_topic(request.mission_id), "foxglove.GeoJSON", fx.geojson_message(doc),
+                   latch=True)
+        self.sent["maps"] += 1
+
+    def on_events(self, events: list[Event]) -> None:
+        for ev in events:
+            kind = ev["type"]
+            if kind == "telemetry":
+                if ev["mission_id"] in self.missions:
+                    self.fixes.append((ev["mission_id"], ev["x_m"], ev["y_m"], ev["heading_deg"]))
+            elif kind == "plan":
+                if ev["mission_id"] in self.missions:
+                    self.plans[ev["mission_id"]] = ev["xy"]
+            elif kind == "log":
+                level = ev["level"] if ev["level"] in fx.LOG_LEVELS else "info"
+                self._send(LOG_TOPIC, "foxglove.Log",
+                           fx.log(time.time_ns(), level, ev["message"], "skytether.console"))
+                self.sent["logs"] += 1
+
+    # ------------------------------------------------------------------ the tick
+    def flush(self) -> None:
+        """Send what arrived since the last tick (one ENU → WGS84 call for all of it)."""
+        with self.lock:
+            again, self.resend = self.resend, set()
+        fixes, self.fixes = self.fixes, []
+        plans, self.plans = self.plans, {}
+        self.last_plan.update(plans)
+        for topic in again:
+            if topic in self.latched:
+                self._send(topic, "foxglove.GeoJSON", self.latched[topic])
+        for mid, xy in self.last_plan.items():
+            topic = plan_topic(mid)
+            if xy and (mid in plans or topic in again) and self.channels[topic].has_sinks():
+                doc = fx.path_geojson([(p[0], p[1]) for p in xy], self.missions[mid].origin,
+                                      {"kind": "plan_horizon", "mission_id": mid,
+                                       "style": {"color": "#1f77b4"}})
+                self._send(topic, "foxglove.GeoJSON", fx.geojson_message(doc))
+                self.sent["plans"] += 1
+        fixes = [f for f in fixes
+                 if self.channels[location_topic(self.missions[f[0]].vehicle_id)].has_sinks()]
+        if not fixes:
+            return
+        # one vectorised conversion per origin (missions on one map share it)
+        by_origin: dict[tuple[float, float, float], list[tuple[str, float, float, float]]] = {}
+        for f in fixes:
+            o = self.missions[f[0]].origin
+            by_origin.setdefault((o.lat_deg, o.lon_deg, o.alt_m), []).append(f)
+        now = time.time_ns()
+        for (lat0, lon0, alt0), items in by_origin.items():
+            X = np.array([f[1] for f in items])
+            Y = np.array([f[2] for f in items])
+            origin = GeodeticOrigin(lat_deg=lat0, lon_deg=lon0, alt_m=alt0)
+            lat, lon, alt = fx.enu_to_wgs84_many(X, Y, np.zeros_like(X), origin)
+            for i, (mid, _, _, heading) in enumerate(items):
+                vid = self.missions[mid].vehicle_id
+                self._send(location_topic(vid), "foxglove.LocationFix",
+                           fx.location_fix(now, vid, float(lat[i]), float(lon[i]),
+                                           float(alt[i]), heading))
+                self.sent["fixes"] += 1
