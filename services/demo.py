@@ -37,20 +37,26 @@ def link_segments(tel: list[Telemetry]) -> list[tuple[list[float], list[float], 
 
 
 def run_demo(
-    *, out_dir: Path, speed: float = 1.0, as_json: bool = False, model: str = "gtm"
+    *, out_dir: Path, speed: float = 1.0, as_json: bool = False, model: str = "gtm",
+    console: str | None = None, linger: bool = False,
 ) -> int:
-    """Start the stack, fly the default mission, write the MCAP log and a PNG, stop the stack."""
+    """Start the stack (with the web console on ``console``), fly the default mission, write the
+    MCAP log and a PNG, stop the stack; with ``linger`` the stack (and the page showing the
+    finished mission) stays up until Ctrl-C."""
     from services.plots import draw_map
 
     out_dir.mkdir(parents=True, exist_ok=True)
     request = default_mission(mission_id=f"demo-{int(time.time())}")
     started = time.monotonic()
     before = set(out_dir.glob("**/*.mcap"))
-    stack = up(speed=speed, out_dir=out_dir, model=model)
+    stack = up(speed=speed, out_dir=out_dir, model=model, console=console)
     if not as_json:
         print(
             f"stack up on {stack['endpoint']} ({', '.join(p.instance for p in stack['processes'])})"
         )
+        if stack.get("console_url"):
+            print(f"watch it live: {stack['console_url']}  (Foxglove: {stack['foxglove_url']})",
+                  flush=True)
         print(f"mission {request.mission_id}: default map (seed 7), W_o1=0.1 W_o2=0.9, no wind")
     session = open_client(stack["endpoint"])
     code = 1
@@ -66,6 +72,14 @@ def run_demo(
         )
         tel = tracker.telemetry
         tracker.close()
+        if linger and stack.get("console_url"):
+            print(f"the console keeps showing the mission at {stack['console_url']}; "
+                  "Ctrl-C stops the stack", flush=True)
+            try:
+                while True:
+                    time.sleep(1.0)
+            except KeyboardInterrupt:
+                pass
     finally:
         session.close()
         down()
@@ -89,6 +103,7 @@ def run_demo(
                     "mcap": [str(p) for p in logs],
                     "wall_s": round(wall, 1),
                     "exit_code": code,
+                    "console": stack.get("console_url"),
                 }
             )
         )

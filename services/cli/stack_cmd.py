@@ -357,7 +357,9 @@ def _abort(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from services.demo import run_demo
 
-    return run_demo(out_dir=Path(args.out), speed=args.speed, as_json=args.json, model=args.model)
+    console = None if args.console == "off" else args.console
+    return run_demo(out_dir=Path(args.out), speed=args.speed, as_json=args.json, model=args.model,
+                    console=console, linger=console is not None and sys.stdin.isatty())
 
 
 def register(sub: Any) -> None:
@@ -450,4 +452,7 @@ def register(sub: Any) -> None:
     m.add_argument("--speed", type=float, default=1.0, help="vehicle: ×real time")
     m.add_argument("--model", choices=("gtm", "kinematic"), default="gtm")
     m.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    m.add_argument("--console", default="127.0.0.1:8080", metavar="HOST:PORT",
+                   help="web console address (a free port if taken), or off; from a terminal "
+                        "the stack stays up after the mission until Ctrl-C")
     m.set_defaults(func=_demo)

@@ -48,7 +48,7 @@ log = logging.getLogger("skytether.console")
 WEB_DIR = Path(__file__).resolve().parent / "web"
 WS_FRAME_LIMIT = 4 * MAX_PAYLOAD_BYTES
 """Frames up to this size are read and answered (``payload_too_large`` above 1 MiB); a larger
-frame closes that page's connection with code 1009 (the page reconnects)."""
+frame closes that page's connection (aiohttp's message-too-big close; the page reconnects)."""
 UPLOAD_DRAIN_LIMIT = 64 * MAX_PAYLOAD_BYTES
 """An oversized upload is read (and dropped) up to this size so the browser sees the answer."""
 SEND_QUEUE = 5000
