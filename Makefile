@@ -4,8 +4,9 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DEVSTAMP := $(VENV)/.installed-dev
+CHROMIUM := /usr/bin/chromium
 
-.PHONY: demo test lint typecheck pytest install install-dev schema bench clean
+.PHONY: demo test lint typecheck pytest install install-dev schema bench clean browser
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -29,9 +30,14 @@ lint: $(DEVSTAMP)
 	$(PY) -m ruff check .
 
 typecheck: $(DEVSTAMP)
-	$(PY) -m mypy schemas planners simulator
+	$(PY) -m mypy schemas planners simulator services/console
 
-pytest: $(DEVSTAMP)
+# The console's browser tests drive Debian's Chromium (Playwright never downloads a browser).
+browser:
+	@test -x $(CHROMIUM) || { apt-get update && DEBIAN_FRONTEND=noninteractive \
+	  apt-get install -y --no-install-recommends chromium chromium-driver; }
+
+pytest: $(DEVSTAMP) browser
 	$(PY) -m pytest -q
 
 test: lint typecheck pytest
@@ -42,6 +48,7 @@ schema: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/longitudinal.py
 	$(PY) benchmarks/planner.py
+	$(PY) benchmarks/console.py
 
 clean:
 	rm -rf $(VENV) out .skytether .pytest_cache .mypy_cache .ruff_cache

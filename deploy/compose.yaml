@@ -51,5 +51,25 @@ services:
     depends_on: { router: { condition: service_healthy } }
     stop_grace_period: 20s
 
+  console:
+    image: skytether:latest
+    command: ["serve", "console", "--connect", "tcp/router:7447",
+              "--config", "/etc/skytether/console.json5",
+              "--listen", "0.0.0.0:8080", "--foxglove", "0.0.0.0:8765"]
+    depends_on: { router: { condition: service_healthy } }
+    # The page has no login of its own: publish it on the host's loopback only (or behind an
+    # authenticating proxy). On the bus it is the "console" user: subscribe and query, no put.
+    ports:
+      - "127.0.0.1:8080:8080"
+      - "127.0.0.1:8765:8765"
+    healthcheck:
+      test: ["CMD", "python", "-c",
+             "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/healthz', timeout=3)"]
+      interval: 10s
+      timeout: 5s
+      retries: 6
+    deploy:
+      resources: { limits: { memory: 300M } }
+
 volumes:
   recordings: {}

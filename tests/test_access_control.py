@@ -96,3 +96,22 @@ def test_only_vehicles_publish_telemetry(stack: tuple[str, bool]) -> None:
 def test_operators_can_still_submit(stack: tuple[str, bool]) -> None:
     endpoint, _ = stack
     assert delivered(endpoint, "operator", keys.REQUESTS, "planner")
+
+
+def test_the_console_subscribes_and_queries_but_cannot_publish(stack: tuple[str, bool]) -> None:
+    endpoint, acl = stack
+    assert delivered(endpoint, "vehicle", keys.telemetry("uav1"), "console")  # it reads the bus
+    for key in (keys.status("m1"), keys.REQUESTS, keys.plan("m1"), keys.telemetry("uav1")):
+        assert delivered(endpoint, "console", key, "planner") is (not acl), key
+    # its queries (submit, abort, records) reach the planner and come back
+    planner, console = client(endpoint, "planner"), client(endpoint, "console")
+    try:
+        q = planner.declare_queryable(keys.SUBMIT, lambda query: query.reply(
+            keys.SUBMIT, b'{"answer": true}'))
+        time.sleep(0.3)
+        replies = list(console.get(keys.SUBMIT, payload=b"{}", timeout=3.0))
+        assert [r.ok.payload.to_bytes() for r in replies if r.ok] == [b'{"answer": true}']
+        q.undeclare()
+    finally:
+        console.close()
+        planner.close()

@@ -160,7 +160,7 @@ def test_a_mission_started_by_clicking_flies_live_and_shows_the_status_metrics(
         "document.getElementById('submit-result').textContent.includes('accepted')")
 
     # the aircraft appears on the map and moves
-    trail = "window.skytether.store.trails.get(%r)" % mid
+    trail = f"window.skytether.store.trails.get({mid!r})"
     wait_for(lambda: page.js(f"({trail} || {{x: []}}).x.length") > 5, 30, "telemetry")
     p0 = page.js(f"[{trail}.x.at(-1), {trail}.y.at(-1)]")
     time.sleep(1.0)
@@ -394,7 +394,8 @@ def test_bad_input_gets_the_bus_errors_and_the_console_keeps_serving(
         json.dumps({"type": "abort", "ref": 4}),
         json.dumps({"type": "submit", "ref": 5, "request": bad_request}),
         json.dumps({"type": "submit", "ref": 6, "request": in_zone}),
-        json.dumps({"type": "validate", "ref": 7, "request": {"x": "a" * (MAX_PAYLOAD_BYTES + 10)}}),
+        json.dumps({"type": "validate", "ref": 7,
+                    "request": {"x": "a" * (MAX_PAYLOAD_BYTES + 10)}}),
         json.dumps({"type": "map", "ref": 8, "seed": 7}),
     ]
     replies = run_async(_ws_exchange(ws_url, frames))

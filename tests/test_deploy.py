@@ -21,15 +21,15 @@ def compose() -> dict:
 def test_compose_has_router_and_services() -> None:
     doc = compose()
     svc = doc["services"]
-    assert {"router", "planner", "vehicle", "recorder"} <= set(svc)
+    assert {"router", "planner", "vehicle", "recorder", "console"} <= set(svc)
     assert svc["router"]["image"].startswith("eclipse/zenoh:")
     assert "healthcheck" in svc["router"]
-    for name in ("planner", "vehicle", "recorder"):
+    for name in ("planner", "vehicle", "recorder", "console"):
         assert svc[name]["depends_on"]["router"]["condition"] == "service_healthy"
     assert "replicas" in svc["planner"]["deploy"]  # scalable: --scale planner=N
 
 
-@pytest.mark.parametrize("name", ["planner", "vehicle", "recorder"])
+@pytest.mark.parametrize("name", ["planner", "vehicle", "recorder", "console"])
 def test_each_service_command_is_a_real_cli_command(name: str) -> None:
     cmd = compose()["services"][name]["command"]
     args = build_parser().parse_args(cmd)
@@ -72,6 +72,29 @@ def test_router_config_authenticates_and_restricts_plans_and_telemetry() -> None
     assert "planner" not in subjects["not planners"] and "vehicle" not in subjects["not vehicles"]
     assert subjects["not planners"] | {"planner"} == users
     assert subjects["not vehicles"] | {"vehicle"} == users
+
+
+def test_console_is_published_on_loopback_and_checked_on_its_health_endpoint() -> None:
+    svc = compose()["services"]["console"]
+    assert all(p.startswith("127.0.0.1:") for p in svc["ports"])  # no login of its own
+    args = build_parser().parse_args(svc["command"])
+    assert args.listen.endswith(":8080") and args.foxglove.endswith(":8765")
+    probe = svc["healthcheck"]["test"]
+    assert probe[:3] == ["CMD", "python", "-c"] and "/healthz" in probe[3]
+    compile(probe[3], "healthcheck", "exec")
+
+
+def test_router_config_keeps_the_console_to_subscribing_and_querying() -> None:
+    import json5  # type: ignore[import-not-found]
+
+    acl = json5.loads((DEPLOY / "zenoh" / "router.json5").read_text())["access_control"]
+    rules = {r["id"]: r for r in acl["rules"]}
+    subjects = {s["id"]: s["usernames"] for s in acl["subjects"]}
+    policy = next(p for p in acl["policies"] if p["subjects"] == ["console"])
+    assert subjects["console"] == ["console"]
+    (rule,) = (rules[r] for r in policy["rules"])
+    assert rule["permission"] == "deny" and set(rule["messages"]) == {"put", "delete"}
+    assert rule["key_exprs"] == ["skytether/v1/**"]
 
 
 def test_dockerfile_entrypoint_is_the_cli() -> None:
