@@ -1,16 +1,14 @@
 """The console's side of the bus: subscriptions that feed :class:`ConsoleState`, and the
 queries (submit, abort, mission record) it makes for the page — a bus client like any other.
 
-Zenoh delivers samples on its own threads; they are decoded there (bad ones dropped and
-counted, as every service does) and handed to the asyncio loop in batches: a sample waiting
-for the loop does not schedule a second wake-up, so a burst costs one hand-over.
+Samples wait in Zenoh FIFO channels and are taken off by the asyncio loop every ``POLL_S``;
+they are decoded there (bad ones dropped and counted, as every service does).
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -21,11 +19,18 @@ from planners.guidance import GuidanceInfeasible
 from schemas import ErrorReply, MissionRecord, MissionRequest, MissionStatus, Plan, Telemetry
 from services.bus import keys
 from services.bus.codec import JSON, BadMessage, decode, encode, payload_bytes
+from services.bus.keys import MAX_PAYLOAD_BYTES
 from services.console.state import ConsoleState, Event
 
 log = logging.getLogger("skytether.console")
 
 QUERY_TIMEOUT_S = 10.0
+POLL_S = 0.005
+"""The loop takes samples off the subscriptions' FIFOs this often: at most 5 ms added to a
+sample's way to the page, and no Python callback on Zenoh's threads (one hand-over per poll
+instead of one per sample)."""
+FIFO_CAPACITY = 20_000
+"""Samples a subscription holds for the loop (a full FIFO makes Zenoh wait, it does not drop)."""
 RECORD_TIMEOUT_S = 3.0
 RECORD_RETRIES = 3
 
@@ -68,9 +73,8 @@ class BusBridge:
         self.state = state
         self.loop = loop
         self.publish = publish
-        self._inbox: list[tuple[str, Any]] = []
-        self._lock = threading.Lock()
-        self._scheduled = False
+        self._fifos: list[tuple[str, type[Any], Any]] = []
+        self._poller: asyncio.Task[None] | None = None
         self._decls: list[Any] = []
         self._route_pool: Any = None
 
@@ -80,71 +84,71 @@ class BusBridge:
 
         self._route_pool = ThreadPoolExecutor(1, thread_name_prefix="console-route")
         s = self.session
-        self._decls = [
-            s.declare_subscriber(keys.STATUS_ANY, self._sample("status", MissionStatus)),
-            s.declare_subscriber(keys.PLAN_ANY, self._sample("plan", Plan)),
-            s.declare_subscriber(keys.TELEMETRY_ANY, self._sample("telemetry", Telemetry)),
-            s.declare_subscriber(keys.ERRORS, self._sample("error", ErrorReply)),
-            s.liveliness().declare_token(keys.alive("console", self.instance)),
-        ]
+        for kind, key, model in (("status", keys.STATUS_ANY, MissionStatus),
+                                 ("plan", keys.PLAN_ANY, Plan),
+                                 ("telemetry", keys.TELEMETRY_ANY, Telemetry),
+                                 ("error", keys.ERRORS, ErrorReply)):
+            sub = s.declare_subscriber(key, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
+            self._fifos.append((kind, model, sub))
+            self._decls.append(sub)
+        self._decls.append(s.liveliness().declare_token(keys.alive("console", self.instance)))
+        self._poller = self.loop.create_task(self._poll())
 
     def close(self) -> None:
+        if self._poller is not None:
+            self._poller.cancel()
         for d in self._decls:
             try:
                 d.undeclare()
             except Exception as exc:  # the session may already be gone
                 log.debug("undeclare: %s", exc)
         self._decls = []
+        self._fifos = []
         if self._route_pool is not None:
             self._route_pool.shutdown(wait=False, cancel_futures=True)
 
-    # ------------------------------------------------------------------ Zenoh threads
-    def _sample(self, kind: str, model: type[Any]) -> Callable[[zenoh.Sample], None]:
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                msg = decode(payload_bytes(sample.payload), model)
-            except BadMessage:
-                self._enqueue("bad", None)
-                return
-            self._enqueue(kind, msg)
-
-        return on_sample
-
-    def _enqueue(self, kind: str, msg: Any) -> None:
-        with self._lock:
-            self._inbox.append((kind, msg))
-            if self._scheduled:
-                return
-            self._scheduled = True
-        try:
-            self.loop.call_soon_threadsafe(self._drain)
-        except RuntimeError:  # the loop is closing
-            pass
-
     # ------------------------------------------------------------------ the loop
-    def _drain(self) -> None:
-        with self._lock:
-            batch, self._inbox = self._inbox, []
-            self._scheduled = False
+    async def _poll(self) -> None:
+        while True:
+            self.drain()
+            await asyncio.sleep(POLL_S)
+
+    def drain(self) -> int:
+        """Take every waiting sample off the FIFOs, update the state, publish the events."""
         events: list[Event] = []
         st = self.state
-        for kind, msg in batch:
-            if kind == "telemetry":
-                events += st.on_telemetry(msg)
-                self._want_record(msg.mission_id)
-            elif kind == "plan":
-                events += st.on_plan(msg)
-                self._want_record(msg.mission_id)
-            elif kind == "status":
-                events += st.on_status(msg)
-                if msg.state != "rejected":
+        n = 0
+        for kind, model, sub in self._fifos:
+            while True:
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                n += 1
+                raw = payload_bytes(sample.payload)
+                # a publication gets no reply, so only valid or not matters: pydantic's own
+                # JSON parser accepts what decode() accepts, at a third of its cost
+                try:
+                    if len(raw) > MAX_PAYLOAD_BYTES:
+                        raise ValueError("too large")
+                    msg = model.model_validate_json(raw)
+                except ValueError:  # ValidationError included
+                    st.counters["bad_messages"] += 1
+                    continue
+                if kind == "telemetry":
+                    events += st.on_telemetry(msg)
                     self._want_record(msg.mission_id)
-            elif kind == "error":
-                events += st.on_bus_error(msg)
-            else:
-                st.counters["bad_messages"] += 1
+                elif kind == "plan":
+                    events += st.on_plan(msg)
+                    self._want_record(msg.mission_id)
+                elif kind == "status":
+                    events += st.on_status(msg)
+                    if msg.state != "rejected":
+                        self._want_record(msg.mission_id)
+                else:
+                    events += st.on_bus_error(msg)
         if events:
             self.publish(events)
+        return n
 
     def _want_record(self, mission_id: str) -> None:
         tr = self.state.tracks.get(mission_id)

@@ -21,10 +21,10 @@ import { Store, TERMINAL } from "./store.js";
 const $ = (id) => /** @type {HTMLElement} */ (document.getElementById(id));
 
 const bench = new URLSearchParams(location.search).has("bench");
-/** Telemetry samples received since the last frame: [vehicle, seq]; with ?bench only. */
-const undrawn = /** @type {[string, number][]} */ ([]);
-/** [vehicle, seq, epoch ms when drawn] per sample; with ?bench only. */
-const drawLog = /** @type {[string, number, number][]} */ ([]);
+/** Telemetry samples received since the last frame: [vehicle, seq, epoch ms received]. */
+const undrawn = /** @type {[string, number, number][]} */ ([]);
+/** [vehicle, seq, epoch ms drawn, epoch ms received] per sample; with ?bench only. */
+const drawLog = /** @type {[string, number, number, number][]} */ ([]);
 
 const store = new Store();
 /** @type {"missions"|"new"} */
@@ -60,7 +60,7 @@ view.onCursor = (p) => {
 view.afterDraw = () => {
   if (!bench || !undrawn.length) return;
   const now = performance.timeOrigin + performance.now();
-  for (const [v, seq] of undrawn) drawLog.push([v, seq, now]);
+  for (const [v, seq, recv] of undrawn) drawLog.push([v, seq, now, recv]);
   undrawn.length = 0;
   if (drawLog.length > 500_000) drawLog.splice(0, 100_000);
 };
@@ -174,7 +174,9 @@ function onEvent(ev) {
       break;
     }
     case "telemetry":
-      if (store.telemetry(ev) && bench) undrawn.push([ev.vehicle_id, ev.seq]);
+      if (store.telemetry(ev) && bench) {
+        undrawn.push([ev.vehicle_id, ev.seq, performance.timeOrigin + performance.now()]);
+      }
       break;
     case "plan":
       store.plans.set(ev.mission_id, ev);

@@ -39,8 +39,11 @@ export class MapView {
     /** @type {CanvasRenderingContext2D} */
     this.ctx = /** @type {CanvasRenderingContext2D} */ (canvas.getContext("2d"));
     this.cx = 500; this.cy = -200; this.scale = 0.5; // metres at the centre; px per metre
+    this.w = 1; this.h = 1; // CSS pixels of the canvas (kept by resize())
     this.dpr = window.devicePixelRatio || 1;
     this.dirty = true;
+    /** Duration of the last 1000 draws, ms. @type {number[]} */
+    this.drawMs = [];
     /** @type {PickMode} */
     this.pick = null;
     /** @type {(mode: "start"|"target", p: Pose) => void} */
@@ -66,7 +69,10 @@ export class MapView {
     const frame = () => {
       if (this.dirty) {
         this.dirty = false;
+        const t0 = performance.now();
         this.draw();
+        this.drawMs.push(performance.now() - t0);
+        if (this.drawMs.length > 1000) this.drawMs.shift();
         this.afterDraw();
       }
       requestAnimationFrame(frame);
@@ -78,6 +84,7 @@ export class MapView {
 
   resize() {
     const r = this.canvas.getBoundingClientRect();
+    this.w = r.width; this.h = r.height;
     this.canvas.width = Math.max(1, Math.round(r.width * this.dpr));
     this.canvas.height = Math.max(1, Math.round(r.height * this.dpr));
     this.invalidate();
@@ -86,8 +93,7 @@ export class MapView {
   /** Fit the view to a map's operating area. @param {MissionMap} map */
   fit(map) {
     const b = map.bounds;
-    const r = this.canvas.getBoundingClientRect();
-    const w = Math.max(r.width, 100), h = Math.max(r.height, 100);
+    const w = Math.max(this.w, 100), h = Math.max(this.h, 100);
     this.cx = (b.x_min_m + b.x_max_m) / 2;
     this.cy = (b.y_min_m + b.y_max_m) / 2;
     this.scale = 0.92 * Math.min(w / (b.x_max_m - b.x_min_m), h / (b.y_max_m - b.y_min_m));
@@ -97,8 +103,7 @@ export class MapView {
 
   /** Screen (CSS px, relative to the canvas) of a world point. @param {number} x @param {number} y */
   toScreen(x, y) {
-    const r = this.canvas.getBoundingClientRect();
-    return { x: (x - this.cx) * this.scale + r.width / 2, y: (this.cy - y) * this.scale + r.height / 2 };
+    return { x: (x - this.cx) * this.scale + this.w / 2, y: (this.cy - y) * this.scale + this.h / 2 };
   }
 
   /** Viewport (client) coordinates of a world point, for tests and tools. @param {number} x @param {number} y */
