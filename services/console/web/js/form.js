@@ -165,7 +165,8 @@ export class MissionForm {
       req.weights = { w_target: w, w_connectivity: 1 - w };
       delete req.ahp;
     } else {
-      req.ahp = { dh_over_bsh: Number(/** @type {HTMLSelectElement} */ ($("ahp")).value) };
+      const ahp = /** @type {HTMLSelectElement} */ (document.getElementById("ahp"));
+      req.ahp = { dh_over_bsh: Number(ahp.value) };
       delete req.weights;
     }
     req.wind = { ...(req.wind || {}), speed_m_s: num($("wind-speed").value),

@@ -50,8 +50,9 @@ const panel = new MissionPanel(store, (id) => select(id), async (id) => {
 });
 
 const view = new MapView(/** @type {HTMLCanvasElement} */ ($("map")), scene);
-view.onPick = (mode, p) => form.picked(mode, p);
-view.onCursor = (p) => {
+view.onPick = (/** @type {"start"|"target"} */ mode, /** @type {import("./mapview.js").Pose} */ p) =>
+  form.picked(mode, p);
+view.onCursor = (/** @type {import("./mapview.js").Point|null} */ p) => {
   if (!p) { $("cursor").textContent = ""; return; }
   const origin = scene().map?.origin;
   const geo = origin ? ` · ${formatLatLon(enuToWgs84(p.x_m, p.y_m, origin))}` : "";
@@ -179,7 +180,7 @@ function onEvent(ev) {
       }
       break;
     case "plan":
-      store.plans.set(ev.mission_id, ev);
+      store.plans.set(ev.mission_id, /** @type {any} */ (ev));
       break;
     case "route":
       store.routes.set(ev.mission_id, ev.xy);
