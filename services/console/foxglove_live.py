@@ -40,6 +40,8 @@ SCHEMAS = {name: foxglove.Schema(name=name, encoding="jsonschema",
                                  data=json.dumps(schema).encode())
            for name, schema in fx.WELL_KNOWN.items()}
 LOG_TOPIC = "foxglove/log"
+KEEP_MISSIONS = 200
+"""Missions whose map and newest plan are kept for late subscribers."""
 
 
 def location_topic(vehicle_id: str) -> str:
@@ -132,6 +134,12 @@ class FoxgloveLive:
         if origin is None or request.mission_id in self.missions:
             return  # no place on the Earth: nothing Foxglove's map can show
         self.missions[request.mission_id] = _Mission(request, origin, request.vehicle_id)
+        while len(self.missions) > KEEP_MISSIONS:  # the oldest first (insertion order)
+            old = next(iter(self.missions))
+            del self.missions[old]
+            self.last_plan.pop(old, None)
+            with self.lock:
+                self.latched.pop(map_topic(old), None)
         self._channel(location_topic(request.vehicle_id), "foxglove.LocationFix")
         self._channel(plan_topic(request.mission_id), "foxglove.GeoJSON")
         doc = fx.map_display(request.map)
@@ -159,8 +167,9 @@ class FoxgloveLive:
         """Send what arrived since the last tick (one ENU → WGS84 call for all of it)."""
         with self.lock:
             again, self.resend = self.resend, set()
-        fixes, self.fixes = self.fixes, []
-        plans, self.plans = self.plans, {}
+        fixes = [f for f in self.fixes if f[0] in self.missions]
+        plans = {m: xy for m, xy in self.plans.items() if m in self.missions}
+        self.fixes, self.plans = [], {}
         self.last_plan.update(plans)
         for topic in again:
             if topic in self.latched:
