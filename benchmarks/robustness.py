@@ -26,15 +26,12 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-LOOP_RAD = 2 * math.pi
-"""A flight loops when it turns more than one full circle beyond its reference route."""
-GAP_GOAL, GAP_ALL = 0.15, 0.30
 
 
 def _fly(seed: int) -> dict[str, Any]:
     from planners.ahp import resolve_weights
     from planners.guidance import GuidanceInfeasible
-    from planners.robustness import objective, random_mission, reference, turning_rad
+    from planners.robustness import judge, random_mission, reference, refusal_failures
     from planners.trajectory import MissionPlanner, fly_offline
 
     drawn = random_mission(seed)
@@ -56,17 +53,16 @@ def _fly(seed: int) -> dict[str, Any]:
         planner = MissionPlanner(req)
     except GuidanceInfeasible as exc:
         row.update(outcome="refused", reason=str(exc), ref_s=t_ref,
-                   fly_s=time.perf_counter() - t0)
+                   fly_s=time.perf_counter() - t0,
+                   failures=list(refusal_failures(str(exc), ref)))
         return row
     run = fly_offline(req, planner=planner)
     m = run.metrics
-    j = objective(w, m.flight_time_s, m.disconnection_time_s)
-    turn = turning_rad(run.psi[run.t <= m.flight_time_s + 1e-9])
+    j = judge(req, m, run.psi, run.t, ref)
     row.update(
-        outcome="flown", metrics=m.model_dump(), objective_s=j, turning_rad=turn,
-        gap=(j / ref.objective_s - 1.0) if ref is not None else math.nan,
-        turn_excess_rad=(turn - ref.turning_rad) if ref is not None else math.nan,
-        ref_s=t_ref, fly_s=time.perf_counter() - t0,
+        outcome="flown", metrics=m.model_dump(), gap=j.gap, turn_excess_rad=j.turn_excess_rad,
+        failures=list(j.failures), ref_s=t_ref, fly_s=time.perf_counter() - t0,
+        captures={"nlp": planner.captures_nlp, "flown": planner.captures_flown},
         track=[[round(float(x), 1), round(float(y), 1)] for x, y in
                zip(run.x[::10], run.y[::10], strict=True)],
     )
@@ -75,24 +71,7 @@ def _fly(seed: int) -> dict[str, Any]:
 
 def failures(row: dict[str, Any]) -> list[str]:
     """What is wrong with one row (empty: a good outcome)."""
-    if row["outcome"] == "refused":
-        ref = row.get("reference")
-        if ref is not None and ref.get("least_time_found"):
-            return ["refused although a flight inside the area exists"]
-        return []
-    m = row["metrics"]
-    out = []
-    if not m["reached"]:
-        out.append("not arrived")
-    if m["nfz_incursions"]:
-        out.append(f"{m['nfz_incursions']} incursions")
-    if m["outside_area_s"] > 0:
-        out.append(f"{m['outside_area_s']:.1f} s outside")
-    if math.isfinite(row["turn_excess_rad"]) and row["turn_excess_rad"] > LOOP_RAD:
-        out.append(f"loop ({row['turn_excess_rad'] / (2 * math.pi):.1f} turns)")
-    if math.isfinite(row["gap"]) and row["gap"] > GAP_ALL:
-        out.append(f"gap {row['gap']:+.0%}")
-    return out
+    return list(row.get("failures", []))
 
 
 def badness(row: dict[str, Any]) -> tuple[int, float]:
@@ -102,6 +81,8 @@ def badness(row: dict[str, Any]) -> tuple[int, float]:
 
 def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     import numpy as np
+
+    from planners.robustness import GAP_ALL, GAP_GOAL, LOOP_RAD
 
     flown = [r for r in rows if r["outcome"] == "flown"]
     refused = [r for r in rows if r["outcome"] == "refused"]

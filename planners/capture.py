@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from planners.escape import AREA_MARGIN_M, lateral_params
+from planners.escape import AREA_MARGIN_M, ground_turn_radius_max, lateral_params
 from schemas.mission import MissionRequest, ObjectiveWeights
 from simulator.lateral import G, LateralState
 
@@ -42,8 +42,9 @@ DISC_MARGIN_M = 2.0
 """A capture must come this much inside the arrival radius."""
 ZONE_MARGIN_M = 0.3
 """... and keep this much beyond r_area + r_uav at every sub-step (the planner's plan check)."""
-SUB_STEPS = 2
-"""RK4 sub-steps per node interval (0.125 s at the 0.25 s node step)."""
+SUB_STEPS = 1
+"""RK4 steps per node interval (at the 0.25 s node step RK4 is within 1 cm of the simulator's
+0.05 s steps over a 30 s capture; the chosen capture is re-checked at 0.05 s anyway)."""
 GAIN = 2.0
 """Pursuit gain K_η (rad of bank per rad of track error): saturates beyond 15° of error."""
 HOLDS_S = (2.0, 4.0, 7.0, 10.0)
@@ -88,6 +89,7 @@ class Capture:
         self.tx, self.ty = t.x_m, t.y_m
         self.r_disc = max(1.0, request.planner.arrival_radius_m - DISC_MARGIN_M)
         self.reach_m = capture_from_m(request)
+        self.roam_m = ground_turn_radius_max(request)
         r_uav = request.vehicle.safety_radius_m
         zones = [z for z in request.map.no_fly_zones
                  if math.hypot(z.x_m - t.x_m, z.y_m - t.y_m) - z.radius_m
@@ -112,16 +114,21 @@ class Capture:
     def near(self, state: LateralState) -> bool:
         return math.hypot(state.x_m - self.tx, state.y_m - self.ty) <= self.reach_m
 
-    def best(self, state: LateralState, extra: list[tuple[str, Array]] | None = None
+    def best(self, state: LateralState, extra: list[tuple[str, Array]] | None = None,
+             standard: bool = True
              ) -> tuple[CapturePlan | None, dict[str, CapturePlan | None]]:
-        """The cheapest capture from ``state`` among the standard candidates and ``extra``
-        prefixes (each continued by pursuit), and what became of each ``extra`` one (None: it
-        does not capture safely, or costs more than the cheapest plus ``COMMIT_TOL_S``)."""
-        cands = self.prefixes + list(extra or [])
+        """The cheapest capture from ``state`` among the standard candidates (``standard``) and
+        ``extra`` prefixes (each continued by pursuit), and what became of each ``extra`` one
+        (None: it does not capture safely, or costs more than the cheapest plus
+        ``COMMIT_TOL_S``)."""
+        base = self.prefixes if standard else []
+        cands = base + list(extra or [])
+        if not cands:
+            return None, {}
         plans = self._simulate(state, cands)
         ok = [p for p in plans if p is not None]
         named = {name: plan for (name, _c), plan in
-                 zip(cands[len(self.prefixes):], plans[len(self.prefixes):], strict=True)}
+                 zip(cands[len(base):], plans[len(base):], strict=True)}
         return (min(ok, key=lambda p: p.cost_s) if ok else None), named
 
     # -- the vectorised simulation ---------------------------------------------------------
@@ -152,6 +159,13 @@ class Capture:
             return (v * np.cos(psi_) + wx, v * np.sin(psi_) + wy, G * np.tan(phi_) / v,
                     (u_ - phi_) / tau)
 
+        # a capture stays within this of the target (farther, it wanders: dropped), and only
+        # the zones that reach into that disc are checked
+        roam = math.hypot(s.x_m - self.tx, s.y_m - self.ty) + 3.0 * self.roam_m
+        zk = np.hypot(self.zx - self.tx, self.zy - self.ty) - self.zr < roam
+        zx, zy, zr = self.zx[zk], self.zy[zk], self.zr[zk]
+        sk = np.hypot(self.sx - self.tx, self.sy - self.ty) - np.sqrt(self.sr2) < roam
+        sx, sy, sr2 = self.sx[sk], self.sy[sk], self.sr2[sk]
         for k in range(n_max):
             if not alive.any():
                 break
@@ -174,14 +188,23 @@ class Capture:
                 ny = y + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
                 psi = psi + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
                 phi = phi + h / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-                # arrival: the segment passes within the shrunk disc (cannot be overflown)
+                # arrival: the segment passes within the shrunk disc (cannot be overflown);
+                # tt is where it first enters, |p + tt·d − T| = r
                 dx, dy = nx - x, ny - y
                 l2 = np.maximum(dx * dx + dy * dy, 1e-12)
-                tt = np.clip(((self.tx - x) * dx + (self.ty - y) * dy) / l2, 0.0, 1.0)
-                hit = alive & (np.hypot(x + tt * dx - self.tx, y + tt * dy - self.ty)
-                               <= self.r_disc)
+                fx, fy = x - self.tx, y - self.ty
+                bq = fx * dx + fy * dy
+                cq = fx * fx + fy * fy - self.r_disc**2
+                disc = bq * bq - l2 * cq
+                s1 = (-bq - np.sqrt(np.maximum(disc, 0.0))) / l2
+                hit = alive & ((cq <= 0.0) | ((disc >= 0.0) & (s1 >= 0.0) & (s1 <= 1.0)))
+                tt = np.clip(s1, 0.0, 1.0)
                 mx, my = 0.5 * (x + nx), 0.5 * (y + ny)
-                rate = self.w1 + self.w2 * self._outage(mx, my)
+                if sx.size:
+                    cov = ((mx[:, None] - sx) ** 2 + (my[:, None] - sy) ** 2 <= sr2).any(axis=1)
+                    rate = self.w1 + self.w2 * (~cov)
+                else:
+                    rate = np.full(K, self.w1 + self.w2)
                 cost = cost + np.where(alive, rate * h * np.where(hit, tt, 1.0), 0.0)
                 t_now = k * self.dt + (j + 1) * h
                 arrive = np.where(hit, t_now - h * (1 - tt), arrive)
@@ -191,10 +214,10 @@ class Capture:
                 # a candidate already dearer than an arrived one plus the tolerance cannot win
                 alive &= cost <= best_cost + COMMIT_TOL_S
                 x, y = nx, ny
-                bad = (x < x0b) | (x > x1b) | (y < y0b) | (y > y1b)
-                if self.zx.size:
-                    bad |= (np.hypot(x[:, None] - self.zx, y[:, None] - self.zy)
-                            < self.zr).any(axis=1)
+                bad = ((x < x0b) | (x > x1b) | (y < y0b) | (y > y1b)
+                       | (np.hypot(x - self.tx, y - self.ty) > roam))
+                if zx.size:
+                    bad |= (np.hypot(x[:, None] - zx, y[:, None] - zy) < zr).any(axis=1)
                 alive &= ~bad
         out: list[CapturePlan | None] = []
         for i, (name, _c) in enumerate(cands):
@@ -204,12 +227,6 @@ class Capture:
             n = max(1, math.ceil(arrive[i] / self.dt - 1e-9))
             out.append(CapturePlan(cmds[i, :n].copy(), float(cost[i]), float(arrive[i]), name))
         return out
-
-    def _outage(self, x: Array, y: Array) -> Array:
-        if self.sx.size == 0:
-            return np.ones_like(x)
-        inside = ((x[:, None] - self.sx) ** 2 + (y[:, None] - self.sy) ** 2 <= self.sr2)
-        return np.asarray(1.0 - inside.any(axis=1), dtype=float)
 
 
 __all__ = ["COMMIT_TOL_S", "Capture", "CapturePlan", "capture_from_m"]

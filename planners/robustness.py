@@ -31,6 +31,7 @@ from planners.ahp import resolve_weights
 from planners.escape import check_start_escape
 from planners.guidance import GuidanceInfeasible, _path, _route_figures
 from planners.heading_lattice import NK, THETA, _flyable_start, fly_min_time, ground_track
+from schemas.messages import MissionMetrics
 from schemas.mission import (
     AhpJudgment,
     BaseStation,
@@ -261,6 +262,8 @@ class Reference:
     least_time_found: bool
     """Whether the continuous least-time flight (which stays inside the area and out of the
     zones) was found: a flight that stays inside exists."""
+    outage_bound_met: bool | None = None
+    """Under ``max_outage_s``: whether the reference meets the bound (None without one)."""
 
 
 def objective(w: ObjectiveWeights, flight_s: float, disconnection_s: float) -> float:
@@ -320,11 +323,67 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
                           m.flight_time_s, m.disconnection_time_s, "least_time",
                           turning_rad(ls.psi_rad)))
     if not cands:  # nothing meets the outage bound: judge against the unconstrained optimum
-        return reference(request.model_copy(update={"planner": request.planner.model_copy(
+        free = reference(request.model_copy(update={"planner": request.planner.model_copy(
             update={"max_outage_s": None})}), spacing_m=spacing_m, margin_m=margin_m)
+        return Reference(free.objective_s, free.flight_time_s, free.disconnection_time_s,
+                         free.source, free.turning_rad, free.least_time_found, False)
     best = min(cands, key=lambda c: c[0])
-    return Reference(best[0], best[1], best[2], best[3], best[4], ls is not None)
+    return Reference(best[0], best[1], best[2], best[3], best[4], ls is not None,
+                     None if bound is None else True)
 
 
-__all__ = ["MIN_GAP_M", "Drawn", "Reference", "objective", "random_mission", "reference",
+# -- judging ---------------------------------------------------------------------------------
+LOOP_RAD = 2 * math.pi
+"""A flight loops when it turns more than one full circle beyond its reference route."""
+GAP_GOAL = 0.15
+GAP_ALL = 0.30
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """One flight against its reference: the objective gap J / J_ref − 1, the turning beyond
+    the reference route's (rad), and what is wrong (empty: nothing)."""
+
+    gap: float
+    turn_excess_rad: float
+    failures: tuple[str, ...]
+
+
+def judge(request: MissionRequest, metrics: MissionMetrics, psi_rad: Array, t_s: Array,
+          ref: Reference | None) -> Judgement:
+    """The flight (its metrics and heading history) against ``ref``: arrival, incursions, time
+    outside the area, a loop, an objective above ``GAP_ALL``."""
+    w = resolve_weights(request)
+    j = objective(w, metrics.flight_time_s, metrics.disconnection_time_s)
+    turn = turning_rad(psi_rad[t_s <= metrics.flight_time_s + 1e-9])
+    gap = j / ref.objective_s - 1.0 if ref is not None else math.nan
+    excess = turn - ref.turning_rad if ref is not None else math.nan
+    out = []
+    if not metrics.reached:
+        out.append("not arrived")
+    if metrics.nfz_incursions:
+        out.append(f"{metrics.nfz_incursions} incursions")
+    if metrics.outside_area_s > 0:
+        out.append(f"{metrics.outside_area_s:.1f} s outside")
+    if math.isfinite(excess) and excess > LOOP_RAD:
+        out.append(f"loop ({excess / (2 * math.pi):.1f} turns)")
+    if math.isfinite(gap) and gap > GAP_ALL:
+        out.append(f"gap {gap:+.0%}")
+    return Judgement(gap, excess, tuple(out))
+
+
+def refusal_failures(reason: str, ref: Reference | None) -> tuple[str, ...]:
+    """What is wrong with a refusal: a reference that meets what was refused."""
+    if ref is None:
+        return ()
+    if reason.startswith("planner.max_outage_s"):
+        return ("refused although a route meets the outage bound",) if ref.outage_bound_met \
+            else ()
+    if ref.least_time_found:
+        return ("refused although a flight inside the area exists",)
+    return ()
+
+
+__all__ = ["GAP_ALL", "GAP_GOAL", "LOOP_RAD", "MIN_GAP_M", "Drawn", "Judgement", "Reference",
+           "judge", "objective", "random_mission", "reference", "refusal_failures",
            "turning_rad"]

@@ -44,6 +44,9 @@ CHECK_MARGIN_M = 0.3
 sub-step (the chord between sub-steps sags < 0.01 m)."""
 AREA_CHECK_MARGIN_M = 1.0
 """... and (`skytether` preset) this much inside the area until it arrives (eq. 49)."""
+CAPTURE_EVERY = 4
+"""Near the target, the standard capture candidates are simulated every this many replans (and
+whenever nothing is committed); the committed capture and the NLP's plan every replan."""
 USABLE: frozenset[str] = frozenset()
 """Non-success statuses whose last iterate would still be used when its rollout clears every
 zone. Empty: an iteration limit is a failure (mid-iterates of the interior point flew worse)."""
@@ -124,7 +127,7 @@ class MissionPlanner:
     def __init__(self, request: MissionRequest, *, max_iter: int | None = None) -> None:
         self.request = request
         unflyable = check_start_escape(request)
-        if unflyable is not None:  # no command can keep the aircraft out of the zone ahead
+        if unflyable is not None and request.planner.preset == "paper":
             raise GuidanceInfeasible(unflyable)
         w = resolve_weights(request)
         self.weights = (w.w_target, w.w_connectivity)
@@ -153,11 +156,22 @@ class MissionPlanner:
         on the node grid until arrival)."""
         self.captures_nlp = 0
         self.captures_flown = 0
+        self._capture_calls = 0
         """Replans near the target that flew the NLP's plan, and that flew a capture."""
         self.fallbacks_total = 0
         self.deadline_misses_total = 0
         self.solves = 0
         self.last: PlanOutcome | None = None
+        self._first: PlanOutcome | None = None
+        if unflyable is not None:
+            # no constant-turn escape from the start pose: admitted only if the NLP itself
+            # finds a first horizon that passes every check (out of the zones, inside the area,
+            # a way out at its end), which then is the mission's first plan
+            st = request.start
+            first = self.plan(LateralState(st.x_m, st.y_m, math.radians(st.heading_deg)), 0.0)
+            if first.stats.fallback:
+                raise GuidanceInfeasible(unflyable)
+            self._first = first
 
     def arrived(self, state: LateralState) -> bool:
         t = self.request.target
@@ -176,6 +190,11 @@ class MissionPlanner:
 
     def plan(self, state: LateralState, t_s: float) -> PlanOutcome:
         """Solve from the measured state at mission time t_s; never an undefined command."""
+        first, self._first = self._first, None
+        if first is not None and t_s == 0.0 and state == LateralState(
+                self.request.start.x_m, self.request.start.y_m,
+                math.radians(self.request.start.heading_deg)):
+            return first  # solved at admission
         x0 = _state_array(state)
         u_prev = self.last.roll_cmd_rad(t_s) if self.last is not None else 0.0
         if self.last is None and self.area is not None:
@@ -251,7 +270,11 @@ class MissionPlanner:
                 extra.append(("committed", cmds[k:]))
         if res is not None and why is None:
             extra.append(("nlp", res.roll_cmd))
-        best, named = self.capture.best(state, extra)
+        # the standard candidates every CAPTURE_EVERY-th replan (and with nothing committed);
+        # in between the committed capture is the bound the NLP's plan must meet
+        full = not extra or extra[0][0] != "committed" or self._capture_calls % CAPTURE_EVERY == 0
+        self._capture_calls += 1
+        best, named = self.capture.best(state, extra, standard=full)
         nlp = named.get("nlp")
         if res is not None and nlp is not None and (
                 best is None or nlp.cost_s <= best.cost_s + COMMIT_TOL_S):

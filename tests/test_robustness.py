@@ -1,0 +1,62 @@
+"""Missions the robustness benchmark found flown badly, kept as mission-level regression cases,
+and a property test over random geometry (planners/robustness.py, benchmarks/robustness.py).
+
+Each case in tests/data/robustness/ is a MissionRequest that was flown badly by an earlier
+planner ("before": its metrics then). Now it must be refused at admission naming ``start``
+(and then no staying-inside flight is known) or flown: arriving, out of every zone, never
+outside the area, without a loop beyond its reference route, and within 30 % of its reference
+objective."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from planners.guidance import GuidanceInfeasible
+from planners.robustness import GAP_ALL, judge, random_mission, reference, refusal_failures
+from planners.trajectory import MissionPlanner, fly_offline
+from schemas.mission import MissionRequest
+
+CASES = sorted((Path(__file__).parent / "data" / "robustness").glob("*.json"))
+
+
+def fly_and_judge(req: MissionRequest) -> None:
+    try:
+        planner = MissionPlanner(req)
+    except GuidanceInfeasible as exc:
+        assert str(exc).startswith(("start:", "planner.max_outage_s:")), str(exc)
+        try:
+            ref = reference(req)
+        except GuidanceInfeasible:
+            return
+        assert not refusal_failures(str(exc), ref)
+        return
+    run = fly_offline(req, planner=planner)
+    ref = reference(req)
+    j = judge(req, run.metrics, run.psi, run.t, ref)
+    assert not j.failures, (j.failures, run.metrics)
+    assert j.gap <= GAP_ALL and j.turn_excess_rad <= 2 * math.pi
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
+def test_a_mission_flown_badly_before_is_now_flown_safely_or_refused(path: Path) -> None:
+    case = json.loads(path.read_text())
+    before = case["before"]
+    assert (not before["reached"] or before["outside_area_s"] > 0
+            or before["flight_time_s"] > 90)  # the case did fail
+    fly_and_judge(MissionRequest.model_validate(case["request"]))
+
+
+@pytest.mark.slow
+@given(seed=st.integers(10_000_000, 10_999_999))
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_any_drawn_mission_is_refused_for_a_reason_or_flown_safely(seed: int) -> None:
+    """Random geometry (the benchmark's generator, seeds outside its development and held-out
+    ranges): refused naming the field, or flown safely within the bound."""
+    fly_and_judge(random_mission(seed).request)
