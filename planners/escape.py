@@ -88,20 +88,29 @@ def turn_tracks(state: LateralState, cmds: Array, t: Array, params: LateralParam
     under each constant roll command: φ(t) = u + (φ₀ − u)e^(−t/τ) exactly (eq. 24), then
     ψ̇ = g tan φ / v and the ground velocity with wind (eq. 28) by the cumulative trapezoid
     rule."""
+    k = cmds.size
+    return tracks_from(np.full(k, state.x_m), np.full(k, state.y_m), np.full(k, state.psi_rad),
+                       np.full(k, state.phi_rad), cmds, t, params, wind)[:3]
+
+
+def tracks_from(x0: Array, y0: Array, psi0: Array, phi0: Array, cmds: Array, t: Array,
+                params: LateralParams, wind: tuple[float, float]
+                ) -> tuple[Array, Array, Array, Array]:
+    """:func:`turn_tracks` from one state per row (and its roll φ, the fourth result)."""
     lim = params.bank_limit_rad
     u = np.clip(cmds, -lim, lim)[:, None]
     tt = t[None, :]
-    phi = u + (state.phi_rad - u) * np.exp(-tt / params.roll_time_constant_s)
+    phi = u + (phi0[:, None] - u) * np.exp(-tt / params.roll_time_constant_s)
     dt = np.diff(t)[None, :]
 
     def cum(f: Array) -> Array:
         steps = np.cumsum(dt / 2 * (f[:, 1:] + f[:, :-1]), axis=1)
         return np.concatenate([np.zeros((f.shape[0], 1)), steps], axis=1)
 
-    psi = state.psi_rad + cum(G * np.tan(phi) / params.airspeed_m_s)
-    xs = state.x_m + cum(params.airspeed_m_s * np.cos(psi) + wind[0])
-    ys = state.y_m + cum(params.airspeed_m_s * np.sin(psi) + wind[1])
-    return xs, ys, psi
+    psi = psi0[:, None] + cum(G * np.tan(phi) / params.airspeed_m_s)
+    xs = x0[:, None] + cum(params.airspeed_m_s * np.cos(psi) + wind[0])
+    ys = y0[:, None] + cum(params.airspeed_m_s * np.sin(psi) + wind[1])
+    return xs, ys, psi, phi
 
 
 def ground_turn_radius_max(request: MissionRequest, bank_rad: float | None = None) -> float:
@@ -144,6 +153,11 @@ class AreaEscape:
         self.deep_m = deep_inside_m(request)
         b = request.map.bounds
         self.cx, self.cy = 0.5 * (b.x_min_m + b.x_max_m), 0.5 * (b.y_min_m + b.y_max_m)
+        zones = request.map.no_fly_zones
+        r_uav = request.vehicle.safety_radius_m
+        self.zx = np.array([z.x_m for z in zones], dtype=float)
+        self.zy = np.array([z.y_m for z in zones], dtype=float)
+        self.zr = np.array([z.radius_m + r_uav for z in zones], dtype=float)
 
     def deep(self, state: LateralState) -> bool:
         """Whether ``state`` is deep inside (farther than ``deep_inside_m`` from every edge)."""
@@ -189,6 +203,62 @@ class AreaEscape:
         u = float(self.cmds[i])
         return np.array([u if k * dt < hold - 1e-9 else 0.0 for k in range(n)])
 
+    def certified(self, state: LateralState, dt: float, n: int) -> Array | None:
+        """n commands on the dt grid of a way out that also keeps out of every zone inflated
+        by r_uav (eq. 50) over its turn and ``ESCAPE_LOOKAHEAD_S`` of wings level beyond
+        (where the area asks for no turn: the command held for that long); the one with the
+        largest clearance from both, None if none does. Closed form (``tracks_from``)."""
+        p = self.params
+        area = self.clearances(state)
+        holds = self.hold_times(state)
+        look = AREA_STEP_S * np.arange(round(ESCAPE_LOOKAHEAD_S / AREA_STEP_S) + 1.0)
+        k = self.cmds.size
+        if self.deep(state):
+            xs, ys, _psi, _phi = tracks_from(
+                np.full(k, state.x_m), np.full(k, state.y_m), np.full(k, state.psi_rad),
+                np.full(k, state.phi_rad), self.cmds, look, p, self.wind)
+            clear = np.minimum(self._zone_clear(xs, ys), edge_clearance(xs, ys, self.request)
+                               .min(axis=1))
+            ok = clear >= 0.0
+            hold = np.full(k, math.inf)
+        elif not np.isfinite(holds).any():
+            return None
+        else:
+            xs, ys, psi, phi = tracks_from(
+                np.full(k, state.x_m), np.full(k, state.y_m), np.full(k, state.psi_rad),
+                np.full(k, state.phi_rad), self.cmds, self.t, p, self.wind)
+            idx = np.where(np.isfinite(holds), np.round(holds / AREA_STEP_S), 0).astype(int)
+            rows = np.arange(k)
+            turn = self.t[None, :] <= self.t[idx][:, None] + 1e-9
+            zx, zy = np.where(turn, xs, np.nan), np.where(turn, ys, np.nan)
+            # then wings level for ESCAPE_LOOKAHEAD_S from where the turn ends (roll-out exact)
+            sx, sy, _sp, _sf = tracks_from(xs[rows, idx], ys[rows, idx], psi[rows, idx],
+                                           phi[rows, idx], np.zeros(k), look, p, self.wind)
+            clear = np.minimum(self._zone_clear(zx, zy), self._zone_clear(sx, sy))
+            clear = np.minimum(clear, edge_clearance(sx, sy, self.request).min(axis=1))
+            ok = np.isfinite(holds) & (area >= 0.0) & (clear >= 0.0)
+            hold = holds
+        if not ok.any():
+            return None
+        i = int(np.argmax(np.where(ok, np.minimum(clear, area), -np.inf)))
+        u = float(self.cmds[i])
+        return np.array([u if j * dt < hold[i] - 1e-9 else 0.0 for j in range(n)])
+
+    def _zone_clear(self, xs: Array, ys: Array) -> Array:
+        """Per row: the least distance of its (non-NaN) points to a zone inflated by r_uav."""
+        if self.zx.size == 0:
+            return np.full(xs.shape[0], math.inf)
+        px, py = xs.ravel(), ys.ravel()
+        keep = np.isfinite(px)
+        near = (np.hypot(self.zx - np.nanmean(px), self.zy - np.nanmean(py)) - self.zr
+                < np.nanmax(np.hypot(px[keep] - np.nanmean(px), py[keep] - np.nanmean(py)))
+                + 1.0)
+        if not near.any():
+            return np.full(xs.shape[0], math.inf)
+        d = (np.hypot(xs[:, :, None] - self.zx[near], ys[:, :, None] - self.zy[near])
+             - self.zr[near])
+        return np.asarray(np.nanmin(np.where(np.isnan(d), np.inf, d), axis=(1, 2)))
+
     def hold_times(self, state: LateralState) -> Array:
         """Per command: how long it is held before its track points inward or is deep inside
         (inf when it never does within a circle, and for a state deep inside, where the area
@@ -201,12 +271,23 @@ class AreaEscape:
 
 @dataclass(frozen=True)
 class Escape:
-    """One escape manoeuvre: its commands on a grid, when it first enters an inflated zone or
-    leaves the area within its judged window (inf: never), and its least clearance there."""
+    """One escape manoeuvre: its commands on a grid, when it first enters an inflated zone and
+    when it first leaves the area within its judged window (inf: never), and its least
+    clearance from both there."""
 
     cmds: Array
-    t_bad_s: float
+    t_zone_s: float
+    t_area_s: float
     clearance_m: float
+
+    @property
+    def clean(self) -> bool:
+        return math.isinf(self.t_zone_s) and math.isinf(self.t_area_s)
+
+    def rank(self) -> tuple[float, float, float]:
+        """Larger is better: out of the zones the longest, then inside the area the longest,
+        then the largest clearance."""
+        return (self.t_zone_s, self.t_area_s, self.clearance_m)
 
 
 ESCAPE_STEP_S = 0.125
@@ -245,11 +326,16 @@ def escapes(state: LateralState, request: MissionRequest, dt: float, n: int,
                 xs.append(s.x_m)
                 ys.append(s.y_m)
         ax, ay = np.array(xs), np.array(ys)
-        clear = np.minimum(zone_clearances(ax, ay, request), edge_clearance(ax, ay, request))
-        bad = np.flatnonzero(clear < 0.0)
-        out.append(Escape(cmds, bad[0] * dt / sub if bad.size else math.inf,
-                          float(clear.min())))
+        zone, edge = zone_clearances(ax, ay, request), edge_clearance(ax, ay, request)
+        out.append(Escape(cmds, _first_below(zone, dt / sub), _first_below(edge, dt / sub),
+                          float(np.minimum(zone, edge).min())))
     return out
+
+
+def _first_below(clear: Array, step_s: float) -> float:
+    """The time of the first sample below zero (inf: none)."""
+    bad = np.flatnonzero(clear < 0.0)
+    return float(bad[0] * step_s) if bad.size else math.inf
 
 
 def start_zone_clearances(request: MissionRequest) -> Array:
@@ -290,11 +376,11 @@ def check_start_escape(request: MissionRequest) -> str | None:
     st = request.start
     start = LateralState(st.x_m, st.y_m, math.radians(st.heading_deg))
     found = escapes(start, request, 0.25, 1)
-    if any(math.isinf(e.t_bad_s) for e in found):
+    if any(e.clean for e in found):
         return None
     zone = start_zone_clearances(request)
     area = start_area_clearances(request)
-    latest = max(e.t_bad_s for e in found)
+    latest = max(min(e.t_zone_s, e.t_area_s) for e in found)
     if zone.max() < 0.0:
         return (f"start: every turn from the start pose enters a no-fly zone within "
                 f"{ESCAPE_LOOKAHEAD_S:g} s (best clearance {zone.max():.1f} m); move the start "

@@ -46,7 +46,7 @@ def test_a_start_heading_straight_at_a_near_edge_is_refused_naming_start():
     bad = mission(start=(960.0, 500.0, 0.0), target=(300.0, 500.0))
     reason = check_start_escape(bad)
     assert reason is not None and reason.startswith("start:") and "area" in reason
-    with pytest.raises(GuidanceInfeasible, match="^start:"):
+    with pytest.raises(GuidanceInfeasible, match=r"^start:"):
         MissionPlanner(bad)
     assert check_start_escape(mission(start=(850.0, 500.0, 0.0), target=(300.0, 500.0))) is None
 

@@ -1,5 +1,5 @@
-"""Target capture (planners/capture.py): candidates that provably enter the arrival disc, and a
-committed capture whose cost falls at every replan, so that no flight circles the target."""
+"""Target capture (planners/trajectory/capture.py): candidates that provably enter the arrival
+disc, and a committed capture whose cost falls at every replan, so no flight circles the target."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planners.capture import Capture
+from planners.trajectory.capture import Capture
 from planners.trajectory.fallback import rollout
 from schemas.mission import (
     Bounds,
@@ -53,7 +53,7 @@ def test_a_target_inside_the_turning_circle_is_captured_by_a_go_around():
     req = request()
     cap = Capture(req, W, 0.25)
     s = LateralState(60.0, 0.0, math.pi / 2, 0.0)
-    pursuit = cap._simulate(s, [("pursuit", np.zeros(0))])[0]
+    pursuit = cap._simulate(s, [("pursuit", np.zeros(0), False)])[0]
     assert pursuit is None  # circles without entering within the limit
     best, _ = cap.best(s)
     assert best is not None and best.kind != "pursuit"
@@ -95,7 +95,7 @@ def test_a_capture_never_passes_through_a_zone_or_out_of_the_area():
     req = request(zones=[(0.0, 120.0, 30.0)])
     cap = Capture(req, W, 0.25)
     s = LateralState(0.0, 300.0, -math.pi / 2, 0.0)
-    straight = cap._simulate(s, [("pursuit", np.zeros(0))])[0]
+    straight = cap._simulate(s, [("pursuit", np.zeros(0), False)])[0]
     assert straight is None
     best, _ = cap.best(s)
     assert best is not None

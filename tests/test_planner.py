@@ -140,8 +140,9 @@ def test_missions_on_one_map_share_one_built_nlp_and_each_flies_its_own_target()
 
 def test_fallback_rechecks_the_shifted_plan_from_the_measured_state():
     """A solver failure with the aircraft off its last plan: the shifted previous commands,
-    flown from where the aircraft really is, would enter the zone, so the fallback is the safe
-    turn instead; whichever is chosen, its rollout from the measured state clears every zone."""
+    flown from where the aircraft really is, would enter the zone, so the fallback is a
+    certified continuation or the safe turn instead; whichever is chosen, its rollout from the
+    measured state clears every zone."""
     from planners.trajectory.fallback import rollout, zones_clear
 
     # the target far away: near it a failed solve is answered by a capture (test_capture.py)
@@ -169,7 +170,8 @@ def test_fallback_rechecks_the_shifted_plan_from_the_measured_state():
             break
     assert unsafe is not None  # some drift makes the old commands unsafe
     out = planner.plan(unsafe, t)
-    assert out.stats.fallback and "safe turn" in out.stats.status
+    assert out.stats.fallback and "shifted previous solution" not in out.stats.status
+    assert "certified continuation" in out.stats.status or "safe turn" in out.stats.status
     fine = []
     rollout(unsafe, out.roll_cmd, out.dt_s, req, fine)
     assert zones_clear(np.array(fine), req, tol_m=0.0)
@@ -240,12 +242,20 @@ def test_plan_outcome_api():
        wind=st.tuples(st.floats(0.0, 8.0), st.floats(-180.0, 180.0)),
        heading=st.floats(-180.0, 180.0))
 def test_property_small_maps_arrive_without_incursion(seed, w, wind, heading):
+    """80 m from the west edge, any heading: refused naming ``start`` where no turn keeps the
+    aircraft inside (heading at the edge), otherwise flown to the target without an incursion
+    and without leaving the area."""
     req = small_request(seed=seed, weights=(w, 1 - w), heading=heading, bounds=PROPERTY,
                         start=(80.0, 350.0), target=(620.0, 350.0), time_limit=90.0,
                         wind=WindSpec(speed_m_s=wind[0], towards_deg=wind[1]))
-    run = fly_offline(req)
+    try:
+        planner = MissionPlanner(req)
+    except GuidanceInfeasible as exc:
+        assert str(exc).startswith("start:") and abs(abs(heading) - 180.0) < 90.0
+        return
+    run = fly_offline(req, planner=planner)
     m = run.metrics
-    assert m.nfz_incursions == 0
+    assert m.nfz_incursions == 0 and m.outside_area_s == 0.0
     assert m.reached, m
     assert np.all(np.isfinite(run.roll_cmd))
 

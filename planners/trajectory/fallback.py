@@ -4,11 +4,11 @@ Order of preference: the shifted previous solution (its remaining commands, re-c
 the measured state, see ``MissionPlanner._fallback``); beyond its end, or without one, the best
 escape manoeuvre (planners/escape.py, ``escapes``): a constant roll command (bank-limit left or
 right, half of it, wings level) held until the ground track points into the area, then wings
-level. The best keeps out of every inflated zone (eq. 50) and inside the area (eq. 49) the
-longest, then keeps the largest clearance from both. Neither ranks first: ranking the zones
-first sent a start squeezed between a zone and the edge out of the area, ranking the area's
-edge first once sent a paper-preset flight 0.34 m into a zone; the later violation leaves the
-next solves the most time.
+level. Each is judged over its turn and 4 s beyond (at least the horizon); the best keeps out of
+every inflated zone (eq. 50) the longest, then inside the area (eq. 49) the longest, then keeps
+the largest clearance from both. The zones rank first: ranking the area's edge first once sent
+a paper-preset flight 0.34 m into a zone, and ranking by the earlier of the two violations
+let a chain of safe turns drift 56 m into a zone that every candidate reached within 15 s.
 """
 
 from __future__ import annotations
@@ -34,20 +34,16 @@ def away_turn_sign(state: LateralState, request: MissionRequest) -> float:
     return -1.0 if cross > 0 else 1.0
 
 
-LOOKAHEAD_S = 15.0
-"""The escape manoeuvres are ranked over at least this long."""
-
-
 def escape_manoeuvre(state: LateralState, request: MissionRequest, dt: float, n: int
                      ) -> Array:
     """Commands on the dt grid (n intervals) of the best escape manoeuvre from ``state``
-    (planners/escape.py, ``escapes``): the one that stays out of every inflated zone and inside
-    the area the longest (a violation of either is one), then keeps the largest clearance from
-    both (ties: the turn away from the nearest zone)."""
+    (planners/escape.py, ``escapes``, judged over at least the n intervals): out of every
+    inflated zone the longest, then inside the area the longest, then the largest clearance
+    from both (ties: the turn away from the nearest zone)."""
     away = away_turn_sign(state, request)
     lim = math.radians(request.vehicle.bank_limit_deg)
-    best = max(escapes(state, request, dt, n, min_window_s=LOOKAHEAD_S),
-               key=lambda e: (e.t_bad_s, e.clearance_m, float(e.cmds[0] * away > 0)
+    best = max(escapes(state, request, dt, n, min_window_s=n * dt),
+               key=lambda e: (*e.rank(), float(e.cmds[0] * away > 0)
                               if abs(e.cmds[0]) >= lim - 1e-9 else 0.0))
     return best.cmds
 

@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from planners.ahp import resolve_weights
-from planners.capture import COMMIT_TOL_S, Capture
-from planners.escape import AreaEscape, check_start_escape
+from planners.escape import AreaEscape, check_start_escape, lateral_params
 from planners.geofence import Geofence
 from planners.guidance import Guidance, GuidanceInfeasible
 from planners.trajectory.base import BUDGET, Array, HorizonSolution
+from planners.trajectory.capture import COMMIT_TOL_S, Capture
 from planners.trajectory.fallback import (
     away_turn_sign,
     inside_area,
@@ -25,9 +25,13 @@ from planners.trajectory.fallback import (
     safe_turn,
     zones_clear,
 )
+from planners.trajectory.route_guess import pursue
 from schemas.messages import HorizonState, SolveStats
 from schemas.mission import MissionRequest, ObjectiveWeights
 from simulator.lateral import LateralState
+
+if TYPE_CHECKING:
+    from planners.heading_lattice import HeadingField
 
 GUIDANCE_MARGIN_M = 8.0
 GUIDANCE_MARGIN_PER_WIND_S = 0.25
@@ -44,6 +48,8 @@ CHECK_MARGIN_M = 0.3
 sub-step (the chord between sub-steps sags < 0.01 m)."""
 AREA_CHECK_MARGIN_M = 1.0
 """... and (`skytether` preset) this much inside the area until it arrives (eq. 49)."""
+CONTINUATION_S = 6.0
+"""A route-pursuit continuation must keep out of the zones and inside the area this long."""
 CAPTURE_EVERY = 4
 """Near the target, the standard capture candidates are simulated every this many replans (and
 whenever nothing is committed); the committed capture and the NLP's plan every replan."""
@@ -133,6 +139,7 @@ class MissionPlanner:
         self.weights = (w.w_target, w.w_connectivity)
         self.preset = request.planner.preset
         self.guidance: Guidance | None = None
+        self.field: HeadingField | None = None
         self.horizon: HorizonProblem
         if self.preset == "paper":
             from planners.trajectory.paper_nlp import PaperHorizon
@@ -150,6 +157,7 @@ class MissionPlanner:
         self.dt_s = self.horizon.dt
         self.fence = Geofence(request) if self.preset == "paper" else None
         self.area = AreaEscape(request) if self.preset == "skytether" else None
+        self.field_lateral = lateral_params(request)
         self.capture = (Capture(request, w, self.dt_s) if self.preset == "skytether" else None)
         self.commit: tuple[float, Array] | None = None
         """The capture the aircraft flies near the target: (mission time it starts, commands
@@ -250,10 +258,10 @@ class MissionPlanner:
 
     def _capture_plan(self, state: LateralState, t_s: float, res: HorizonSolution | None,
                       why: str | None) -> PlanOutcome | None:
-        """Near the target (planners/capture.py): the NLP's plan if it captures (its horizon,
-        then pursuit) at no more than the best capture's cost plus ``COMMIT_TOL_S``, else the
-        best capture (the committed one among the candidates); None when nothing captures
-        safely from here (then the far-field rules apply)."""
+        """Near the target (planners/trajectory/capture.py): the NLP's plan if it captures (its
+        horizon, then pursuit of the target or of the flyable route) at no more than the best
+        capture's cost plus ``COMMIT_TOL_S``, else the best capture (the committed one among the
+        candidates); None when nothing captures safely from here (the far-field rules apply)."""
         assert self.capture is not None
         if res is not None and why is None:
             fine: list[tuple[float, float]] = []
@@ -274,7 +282,13 @@ class MissionPlanner:
         # in between the committed capture is the bound the NLP's plan must meet
         full = not extra or extra[0][0] != "committed" or self._capture_calls % CAPTURE_EVERY == 0
         self._capture_calls += 1
-        best, named = self.capture.best(state, extra, standard=full)
+        route = None
+        if self.field is not None:
+            wx, wy = self.request.wind.components_m_s
+            track = math.atan2(self.capture.params.airspeed_m_s * math.sin(state.psi_rad) + wy,
+                               self.capture.params.airspeed_m_s * math.cos(state.psi_rad) + wx)
+            route = self.field.route_from(state.x_m, state.y_m, track)
+        best, named = self.capture.best(state, extra, standard=full, route=route)
         nlp = named.get("nlp")
         if res is not None and nlp is not None and (
                 best is None or nlp.cost_s <= best.cost_s + COMMIT_TOL_S):
@@ -346,12 +360,12 @@ class MissionPlanner:
                                  for j in range(min(n, left))])
                 missing = n - cmds.size
                 if missing > 0:
-                    # beyond the previous horizon: along its way out of the area (`skytether`,
-                    # whose remainder is again one) or the best escape from where it ends
+                    # beyond the previous horizon: along its certified continuation
+                    # (`skytether`) or the best escape from where it ends
                     end = _lateral(rollout(state, cmds, self.dt_s, self.request)[-1])
-                    if self.area is not None:
-                        ext = self.area.manoeuvre(end, self.dt_s, missing)
-                    else:
+                    ext = (self._continuation(end, missing) if self.area is not None
+                           else None)
+                    if ext is None:
                         _s, ext = safe_turn(end, self.request, missing, self.dt_s,
                                             self._escape(end))
                     cmds = np.concatenate([cmds, ext])
@@ -361,6 +375,13 @@ class MissionPlanner:
                 if bad is None:
                     kind = "shifted previous solution"
                     return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, kind)
+        if self.area is not None:
+            cont = self._continuation(state, n)
+            if cont is not None:  # a certified continuation from here
+                states, bad = self._check(state, cont, self.dt_s, 0.0, 0.0)
+                if bad is None:
+                    return self._fb_outcome(t_s, states, cont, status, solve_ms, iters,
+                                            "certified continuation")
         states, cmds = safe_turn(state, self.request, n, self.dt_s, self._escape(state))
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
 
@@ -379,14 +400,40 @@ class MissionPlanner:
 
     def _way_out(self, fine: list[tuple[float, float]], states: Array) -> bool:
         """The horizon ends with a way out (or the aircraft arrives on the way): of every zone
-        for `paper` (some constant turn keeps out), of the area for `skytether` (some turn
-        points back in before it leaves, planners/escape.py)."""
+        for `paper` (some constant turn keeps out), a certified continuation for `skytether`
+        (``_continuation``)."""
         if self._arrives(fine):
             return True
         end = _lateral(states[-1])
         if self.fence is not None:
             return self.fence.has_way_out(end)
-        return self.area is None or self.area.way_out(end) >= 0.0
+        return self.area is None or self._continuation(end, self.horizon.M) is not None
+
+    def _continuation(self, end: LateralState, n: int) -> Array | None:
+        """`skytether`: n commands on the node grid that keep a horizon ending at ``end`` safe
+        beyond it, None if none is known: the area's way out, if it also keeps out of the zones
+        over its turn and 4 s of wings level (planners/escape.py, ``AreaEscape.certified``),
+        else the pursuit of the flyable lattice's route from ``end`` if its rollout keeps out of
+        the zones and inside the area for ``CONTINUATION_S`` (the route threads the corridors
+        between zones that no constant turn clears)."""
+        assert self.area is not None
+        cmds = self.area.certified(end, self.dt_s, n)
+        if cmds is not None or self.field is None:
+            return cmds
+        wx, wy = self.request.wind.components_m_s
+        v = self.request.vehicle.airspeed_m_s
+        track = math.atan2(v * math.sin(end.psi_rad) + wy, v * math.cos(end.psi_rad) + wx)
+        route = self.field.route_from(end.x_m, end.y_m, track)
+        if route is None:
+            return None
+        steps = max(n, math.ceil(CONTINUATION_S / self.dt_s))
+        cmds = pursue(end, route[0], route[1], steps, self.dt_s, self.field_lateral, (wx, wy))
+        fine: list[tuple[float, float]] = []
+        rollout(end, cmds, self.dt_s, self.request, fine)
+        pts = np.array(fine)
+        if not zones_clear(pts, self.request, tol_m=0.0) or not inside_area(pts, self.request):
+            return None
+        return cmds[:n]
 
     def _escape(self, state: LateralState) -> float | None:
         """`paper` preset: the geofence's constant command with the most clearance from here

@@ -17,7 +17,8 @@ it, a local proxy, the heading term); optionally (``APPROACH_TURNS``, off since 
 a few turn radii of the target the turn-radius excess of the wind-corrected Dubins time to it
 (see ``intercept_time``).
 No-fly zones (eq. 50) are hard constraints for the K zones the horizon can reach (fixed slots,
-parameters); the area (eq. 49, the §4 rectangle) is a soft quadratic penalty until arrival; a
+parameters); the area (eq. 49, the map's bounds) is hard until arrival, and the last node keeps
+room to turn back (docs/formulation.md, planner §4a); a
 small rate penalty on φ_cmd (eq. 36's R) uses the previous command as a state, so the problem
 is stage-structured (IPOPT, or FATROP).
 """
@@ -242,7 +243,7 @@ class SkytetherNlp:
             gx = v * ca.cos(xk[2]) + wind[0]
             gy = v * ca.sin(xk[2]) + wind[1]
             gn = ca.sqrt(gx**2 + gy**2 + 1e-6)
-            # not near the target: there the way out is the capture (planners/capture.py)
+            # not near the target: there the way out is the capture (planners/trajectory/capture.py)
             d_tgt = ca.sqrt((xk[0] - tgt[0]) ** 2 + (xk[1] - tgt[1]) ** 2 + 1e-6)
             near = 0.5 * (1 - ca.tanh((d_tgt - TURN_ROOM_FREE_TURNS * r_turn) / (0.25 * r_turn)))
             slack = relax * (1 - xk[4] * (1 - near))

@@ -13,13 +13,16 @@ The candidates, simulated together (vectorised over candidates):
 
 - *pursuit*: the ground track steered at the target, φ_cmd = sat(K_η · η), η the angle from
   the ground track to the target's bearing (a turn at the bank limit, then straight);
+- *route*: pure pursuit of the flyable lattice's route from the current state (the guidance's
+  own way to the target, round zones and through coverage; 50 m look-ahead, eq. 26);
 - *go-arounds*: a constant command (wings level, or either bank limit) held for a while, then
   pursuit: what a pilot flies when the target lies inside the turning circle;
 - *committed*: the rest of the capture flown since the last replan, then pursuit. Its cost falls
   by the cost of the time flown at every replan, so the committed cost is a decreasing
   measure and the flight cannot circle (docs/formulation.md, planner §5);
-- *given prefixes*: e.g. the NLP's horizon, continued by pursuit: the planner flies the NLP's
-  plan only if it captures too and costs no more than the best capture.
+- *given prefixes*: e.g. the NLP's horizon, continued by pursuit of the target or of the route:
+  the planner flies the NLP's plan only if it captures too and costs no more than the best
+  capture.
 
 Pure: numpy and the lateral model; no clock, no I/O.
 """
@@ -33,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planners.escape import AREA_MARGIN_M, ground_turn_radius_max, lateral_params
+from planners.trajectory.route_guess import LOOKAHEAD_M, SEARCH_M
 from schemas.mission import MissionRequest, ObjectiveWeights
 from simulator.lateral import G, LateralState
 
@@ -115,33 +119,53 @@ class Capture:
         return math.hypot(state.x_m - self.tx, state.y_m - self.ty) <= self.reach_m
 
     def best(self, state: LateralState, extra: list[tuple[str, Array]] | None = None,
-             standard: bool = True
+             standard: bool = True, route: tuple[Array, Array] | None = None
              ) -> tuple[CapturePlan | None, dict[str, CapturePlan | None]]:
-        """The cheapest capture from ``state`` among the standard candidates (``standard``) and
-        ``extra`` prefixes (each continued by pursuit), and what became of each ``extra`` one
-        (None: it does not capture safely, or costs more than the cheapest plus
-        ``COMMIT_TOL_S``)."""
-        base = self.prefixes if standard else []
-        cands = base + list(extra or [])
+        """The cheapest capture from ``state`` among the standard candidates (``standard``),
+        the pursuit of ``route`` (a polyline from the state to the target), and ``extra``
+        prefixes, each continued by pursuit of the target and, with a route, of the route
+        (``name`` and ``name + route``); and what became of each ``extra`` one: the cheaper of
+        its continuations (None: neither captures safely, or both cost more than the cheapest
+        plus ``COMMIT_TOL_S``)."""
+        cands: list[tuple[str, Array, bool]] = []
+        if standard:
+            cands += [(n, c, False) for n, c in self.prefixes]
+            if route is not None:
+                cands.append(("route", np.zeros(0), True))
+        for n, c in extra or []:
+            cands.append((n, c, False))
+            if route is not None:
+                cands.append((n + " + route", c, True))
         if not cands:
             return None, {}
-        plans = self._simulate(state, cands)
+        plans = self._simulate(state, cands, route)
         ok = [p for p in plans if p is not None]
-        named = {name: plan for (name, _c), plan in
-                 zip(cands[len(base):], plans[len(base):], strict=True)}
+        wanted = {n for n, _c in extra or []}
+        named: dict[str, CapturePlan | None] = dict.fromkeys(wanted)
+        for (n, _c, _r), plan in zip(cands, plans, strict=True):
+            key = n.removesuffix(" + route")
+            old = named.get(key)
+            if key in wanted and plan is not None and (old is None or plan.cost_s < old.cost_s):
+                named[key] = plan
         return (min(ok, key=lambda p: p.cost_s) if ok else None), named
 
     # -- the vectorised simulation ---------------------------------------------------------
-    def _simulate(self, s: LateralState, cands: list[tuple[str, Array]]
-                  ) -> list[CapturePlan | None]:
+    def _simulate(self, s: LateralState, cands: list[tuple[str, Array, bool]],
+                  route: tuple[Array, Array] | None = None) -> list[CapturePlan | None]:
         K = len(cands)
         p = self.params
         v, tau, lim = p.airspeed_m_s, p.roll_time_constant_s, p.bank_limit_rad
         wx, wy = self.wx, self.wy
-        L = max(c.size for _n, c in cands)
+        L = max(c.size for _n, c, _r in cands)
         pre = np.full((K, max(L, 1)), np.nan)
-        for i, (_n, c) in enumerate(cands):
+        for i, (_n, c, _r) in enumerate(cands):
             pre[i, : c.size] = c
+        follow = np.array([r for _n, _c, r in cands], dtype=bool) & (route is not None)
+        if route is not None:
+            rx, ry = route
+            s_cum = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(rx), np.diff(ry)))])
+        along = np.zeros(K)
+        probe = np.linspace(0.0, SEARCH_M, 21)
         x = np.full(K, s.x_m)
         y = np.full(K, s.y_m)
         psi = np.full(K, s.psi_rad)
@@ -169,14 +193,30 @@ class Capture:
         for k in range(n_max):
             if not alive.any():
                 break
-            # the command over this interval: the prefix, else pursuit of the target
+            # the command over this interval: the prefix, else pursuit of the target or of the
+            # route (pure pursuit of the point LOOKAHEAD_M ahead of the nearest route point)
             u = pre[:, k] if k < pre.shape[1] else np.full(K, np.nan)
             free = np.isnan(u)
             if free.any():
-                eta = (np.arctan2(self.ty - y, self.tx - x)
-                       - np.arctan2(v * np.sin(psi) + wy, v * np.cos(psi) + wx))
+                track = np.arctan2(v * np.sin(psi) + wy, v * np.cos(psi) + wx)
+                eta = np.arctan2(self.ty - y, self.tx - x) - track
                 eta = (eta + math.pi) % (2 * math.pi) - math.pi
-                u = np.where(free, np.clip(GAIN * eta, -lim, lim), u)
+                cmd = np.clip(GAIN * eta, -lim, lim)
+                on = free & follow
+                if on.any():
+                    ss = along[on, None] + probe[None, :]
+                    d2 = ((np.interp(ss, s_cum, rx) - x[on, None]) ** 2
+                          + (np.interp(ss, s_cum, ry) - y[on, None]) ** 2)
+                    along[on] = ss[np.arange(ss.shape[0]), np.argmin(d2, axis=1)]
+                    look = along[on] + LOOKAHEAD_M
+                    lx, ly = np.interp(look, s_cum, rx), np.interp(look, s_cum, ry)
+                    vg = np.hypot(v * np.cos(psi[on]) + wx, v * np.sin(psi[on]) + wy)
+                    e2 = np.arctan2(ly - y[on], lx - x[on]) - track[on]
+                    e2 = (e2 + math.pi) % (2 * math.pi) - math.pi
+                    dist = np.maximum(np.hypot(lx - x[on], ly - y[on]), 1.0)
+                    cmd[on] = np.clip(np.arctan(v * 2.0 * vg * np.sin(e2) / dist / G),
+                                      -lim, lim)
+                u = np.where(free, cmd, u)
             u = np.clip(u, -lim, lim)
             cmds[:, k] = u
             for j in range(SUB_STEPS):
@@ -220,7 +260,7 @@ class Capture:
                     bad |= (np.hypot(x[:, None] - zx, y[:, None] - zy) < zr).any(axis=1)
                 alive &= ~bad
         out: list[CapturePlan | None] = []
-        for i, (name, _c) in enumerate(cands):
+        for i, (name, _c, _r) in enumerate(cands):
             if np.isnan(arrive[i]) or cost[i] > best_cost + COMMIT_TOL_S:
                 out.append(None)
                 continue
