@@ -26,16 +26,23 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from planners import geo
+from planners.autopilot_nav import NAV_MODELS, Firmware, NavModel
+from planners.launch import Climb, TakeoffModel, plan_climb
 from planners.simplify import DEFAULT_TOLERANCE_M, Simplified, leg_clearance, simplify_path
-from schemas.mission import MissionRequest, NoFlyZone
+from schemas.mission import Bounds, MissionRequest, NoFlyZone
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_LOITER_UNLIM = 17
+MAV_CMD_NAV_LOITER_TURNS = 18
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_NAV_LOITER_TO_ALT = 31
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
@@ -51,6 +58,10 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 MAV_TYPE_FIXED_WING = 1
 
+MAX_ACCEPTANCE_M = 255.0
+"""ArduPlane keeps a waypoint's acceptance radius in one byte (AP_Mission, NAV_WAYPOINT)."""
+RTL_LOITER_TURNS = 2.0
+"""Turns flown at the target before returning to launch (``end = "rtl"``)."""
 DEFAULT_CEILING_M = 120.0
 """Altitude ceiling above ground: the common regulatory limit (120 m, about 400 ft)."""
 MIN_ACCEPTANCE_M = 1.0
@@ -112,6 +123,36 @@ class Loiter:
     lat_deg: float
     lon_deg: float
     radius_m: float
+    """Commanded radius: whole metres (ArduPlane stores it so), sign-free."""
+    flown_radius_m: float
+    """What the autopilot's navigation flies for that command (planners/autopilot_nav.py)."""
+    clockwise: bool = True
+    after_waypoint: int = -1
+    """Index of the last planned waypoint flown before the circle (-1: all of them)."""
+    target_pass_m: float = 0.0
+    """How far the flown circle passes from the target."""
+    exit_xy: tuple[float, float] | None = None
+    """A point on the leg after ``after_waypoint`` where the path is left (an extra waypoint)."""
+    exit_wgs84: tuple[float, float] | None = None
+
+    @property
+    def signed_radius_m(self) -> float:
+        """MAVLink's loiter radius: positive clockwise, negative counter-clockwise."""
+        return self.radius_m if self.clockwise else -self.radius_m
+
+
+@dataclass(frozen=True)
+class Takeoff:
+    """NAV_TAKEOFF then NAV_LOITER_TO_ALT (planners/launch.py)."""
+
+    launch_lat_deg: float
+    launch_lon_deg: float
+    takeoff_lat_deg: float
+    takeoff_lon_deg: float
+    altitude_m: float
+    pitch_deg: float
+    climb: Climb
+    circle: Loiter
 
 
 @dataclass(frozen=True)
@@ -131,6 +172,17 @@ class ExportSettings:
     loiter: bool = True
     altitude_m: float | None = None
     """Override of the request's altitude above home."""
+    start: Literal["ground", "airborne"] = "ground"
+    """``ground``: NAV_TAKEOFF and a climb circle before the planned path; ``airborne``: the
+    mission starts at the first planned waypoint, for a vehicle already flying there."""
+    takeoff_altitude_m: float = 30.0
+    takeoff_pitch_deg: float = 15.0
+    end: Literal["loiter", "rtl"] = "loiter"
+    """``loiter``: NAV_LOITER_UNLIM at the target; ``rtl``: two turns there, then
+    NAV_RETURN_TO_LAUNCH."""
+    firmware: Firmware = "px4"
+    """Whose navigation the circles are sized for (planners/autopilot_nav.py)."""
+    takeoff_model: TakeoffModel = TakeoffModel()  # noqa: RUF009 (frozen: shared safely)
 
 
 @dataclass(frozen=True)
@@ -144,12 +196,29 @@ class MissionExport:
     cruise_speed_m_s: float
     turn_radius_m: float
     waypoints: tuple[ExportWaypoint, ...]
+    """The planned waypoints; with a takeoff, those from ``first_waypoint`` on are flown."""
     loiter: Loiter | None
+    takeoff: Takeoff | None
+    end: Literal["loiter", "rtl"]
     fence_circles: tuple[ExclusionCircle, ...]
     fence_polygon: tuple[tuple[float, float], ...]
     simplification: Simplified
     turns: TurnCheck
     warnings: tuple[str, ...]
+    nav: NavModel
+
+    @property
+    def first_waypoint(self) -> int:
+        """Index of the first planned waypoint in the mission (after the climb circle)."""
+        return 0 if self.takeoff is None else self.takeoff.climb.join_leg + 1
+
+    @property
+    def last_waypoint(self) -> int:
+        """Index of the last planned waypoint in the mission (the loiter may start earlier)."""
+        lo = self.loiter
+        if lo is None or lo.after_waypoint < 0:
+            return len(self.waypoints) - 1
+        return max(lo.after_waypoint, self.first_waypoint)
 
     def mission_items(self, home_item: bool = False) -> list[RawItem]:
         """The mission; ``home_item`` puts home at seq 0 (ArduPilot's convention)."""
@@ -162,16 +231,36 @@ class MissionExport:
 
         if home_item:
             add(MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), *self.home)
-        for k, wp in enumerate(self.waypoints):
+        speed = (0.0, self.cruise_speed_m_s, -1.0, 0.0)
+        to = self.takeoff
+        if to is not None:
+            add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_TAKEOFF,
+                (to.pitch_deg, 0.0, 0.0, 0.0), to.takeoff_lat_deg, to.takeoff_lon_deg,
+                to.altitude_m)
+            add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, speed)
+            # param4 = 1: leave the circle from the tangent point, straight to the next item
+            add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LOITER_TO_ALT,
+                (0.0, to.circle.signed_radius_m, 0.0, 1.0), to.circle.lat_deg,
+                to.circle.lon_deg, self.altitude_m)
+        for k, wp in enumerate(self.waypoints[self.first_waypoint:self.last_waypoint + 1]):
             add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT,
                 (0.0, wp.acceptance_m, 0.0, 0.0), wp.lat_deg, wp.lon_deg, self.altitude_m)
-            if k == 0:
-                add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED,
-                    (0.0, self.cruise_speed_m_s, -1.0, 0.0))
-        if self.loiter is not None:
-            lo = self.loiter
+            if k == 0 and to is None:
+                add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, speed)
+        lo = self.loiter
+        if lo is not None and lo.exit_wgs84 is not None:
+            add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT,
+                (0.0, self.waypoints[self.last_waypoint].acceptance_m, 0.0, 0.0),
+                *lo.exit_wgs84, self.altitude_m)
+        if lo is not None and self.end == "loiter":
             add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LOITER_UNLIM,
-                (0.0, 0.0, lo.radius_m, 0.0), lo.lat_deg, lo.lon_deg, self.altitude_m)
+                (0.0, 0.0, lo.signed_radius_m, 0.0), lo.lat_deg, lo.lon_deg, self.altitude_m)
+        elif lo is not None:
+            add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LOITER_TURNS,
+                (RTL_LOITER_TURNS, 0.0, lo.signed_radius_m, 0.0), lo.lat_deg, lo.lon_deg,
+                self.altitude_m)
+        if self.end == "rtl":
+            add(MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH, (0.0, 0.0, 0.0, 0.0))
         first = 1 if home_item else 0
         items[first] = replace(items[first], current=1)  # MAVSDK wants exactly one current item
         return items
@@ -254,15 +343,18 @@ def turn_check(points: Sequence[tuple[float, float]], turn_radius_m: float,
 
 def acceptance_radii(points: Sequence[tuple[float, float]], turn_radius_m: float,
                      arrival_radius_m: float) -> list[float]:
-    """r_i = max(1 m, min(R, ½ min(adjacent legs))); the last point takes the arrival radius."""
+    """r_i = max(1 m, ⌊min(R, ½ min(adjacent legs), 255 m)⌋); the last point takes the arrival
+    radius (also in whole metres, rounded down). Whole metres because ArduPlane keeps no more
+    (one byte per radius), so what is uploaded is what is stored and read back."""
     legs = [math.dist(a, b) for a, b in itertools.pairwise(points)]
     out = []
     for i in range(len(points)):
         near = [legs[k] for k in (i - 1, i) if 0 <= k < len(legs)]
-        r = min([turn_radius_m] + [0.5 * ell for ell in near])
-        out.append(max(MIN_ACCEPTANCE_M, r))
+        r = min([turn_radius_m, MAX_ACCEPTANCE_M] + [0.5 * ell for ell in near])
+        out.append(max(MIN_ACCEPTANCE_M, float(math.floor(r))))
     if out:
-        out[-1] = arrival_radius_m
+        out[-1] = max(MIN_ACCEPTANCE_M, float(math.floor(min(arrival_radius_m,
+                                                                MAX_ACCEPTANCE_M))))
     return out
 
 
@@ -308,7 +400,33 @@ def build_export(
     for (x, y), r in zip(simp.points, radii, strict=True):
         lat, lon, _ = geo.enu_to_wgs84(x, y, origin)
         waypoints.append(ExportWaypoint(x, y, lat, lon, r))
-    loiter = _loiter(request, simp, R, warnings) if settings.loiter else None
+    nav = NAV_MODELS[settings.firmware]
+    alt_amsl = origin.alt_m + altitude
+    v = request.vehicle.airspeed_m_s
+    radius_cmd = float(math.ceil(R))
+    flown = nav.flown_radius_m(radius_cmd, alt_amsl, v)
+    loiter = _loiter(request, simp, radius_cmd, flown, nav.margin_m, warnings) \
+        if settings.loiter else None
+    takeoff = None
+    if settings.start == "ground":
+        takeoff = _takeoff(request, simp, settings, radius_cmd, flown, nav.margin_m, origin,
+                           altitude)
+        c = takeoff.climb
+        warnings.append(
+            f"takeoff on heading {c.heading_deg:g}° (counter-clockwise from East) to "
+            f"{settings.takeoff_altitude_m:g} m, climb to {altitude:g} m on a {radius_cmd:g} m "
+            f"circle ({flown:.1f} m flown), join the planned path {c.skipped_m:.0f} m after its "
+            f"start, before waypoint {c.join_leg + 1}")
+    else:
+        warnings.append("airborne start: the mission begins at the first planned waypoint; "
+                        f"the vehicle must already fly at {altitude:g} m above home near it")
+    if settings.end == "rtl":
+        warnings.append("end rtl: after the target the autopilot returns to launch and circles "
+                        "home at its own radius (ArduPlane RTL_RADIUS or WP_LOITER_RAD, PX4 "
+                        "RTL_LOITER_RAD): that circle is not checked against the fence")
+    home = (origin.lat_deg, origin.lon_deg, origin.alt_m)
+    if takeoff is not None:
+        home = (takeoff.launch_lat_deg, takeoff.launch_lon_deg, origin.alt_m)
     circles = []
     for z in zones:
         lat, lon, _ = geo.enu_to_wgs84(z.x_m, z.y_m, origin)
@@ -319,23 +437,65 @@ def build_export(
     polygon = tuple(geo.enu_to_wgs84(x, y, origin)[:2] for x, y in corners)
     return MissionExport(
         mission_id=request.mission_id,
-        home=(origin.lat_deg, origin.lon_deg, origin.alt_m),
+        home=home,
         altitude_m=altitude,
         cruise_speed_m_s=request.vehicle.airspeed_m_s,
         turn_radius_m=R,
         waypoints=tuple(waypoints),
         loiter=loiter,
+        takeoff=takeoff,
+        end=settings.end,
         fence_circles=tuple(circles),
         fence_polygon=polygon,
         simplification=simp,
         turns=turns,
         warnings=tuple(warnings),
+        nav=nav,
     )
 
 
-def _loiter(request: MissionRequest, simp: Simplified, R: float,
-            warnings: list[str]) -> Loiter | None:
-    """Loiter at the target, or None (with a warning) when the trajectory stops short of it."""
+def _takeoff(request: MissionRequest, simp: Simplified, settings: ExportSettings,
+             radius_cmd: float, flown: float, margin: float, origin: geo.GeodeticOrigin,
+             altitude: float) -> Takeoff:
+    """NAV_TAKEOFF from the start pose and the climb circle joining the path (planners/launch.py);
+    an ExportError when none fits (``--start airborne`` then says what the vehicle must do)."""
+    if not 0.0 < settings.takeoff_altitude_m <= altitude:
+        raise ExportError("takeoff_altitude_m", f"{settings.takeoff_altitude_m:g} m must be > 0 "
+                          f"and at most the mission altitude {altitude:g} m")
+    s = request.start
+    climb = plan_climb(simp.points, (s.x_m, s.y_m), s.heading_deg, request.map.bounds,
+                       request.map.no_fly_zones, request.vehicle.safety_radius_m, flown, margin,
+                       settings.takeoff_model.climb_out_m(settings.takeoff_altitude_m))
+    if isinstance(climb, str):
+        raise ExportError("start", climb + " (a vehicle already in the air: --start airborne)")
+    launch = geo.enu_to_wgs84(s.x_m, s.y_m, origin)
+    to = geo.enu_to_wgs84(*climb.takeoff_xy, origin)
+    centre = geo.enu_to_wgs84(*climb.centre_xy, origin)
+    circle = Loiter(climb.centre_xy[0], climb.centre_xy[1], centre[0], centre[1], radius_cmd,
+                    flown, climb.clockwise)
+    return Takeoff(launch[0], launch[1], to[0], to[1], settings.takeoff_altitude_m,
+                   float(round(settings.takeoff_pitch_deg)), climb, circle)
+
+
+def _circle_clear(cx: float, cy: float, r_lo: float, r_hi: float, zones: Sequence[NoFlyZone],
+                  inflate: float) -> NoFlyZone | None:
+    """The first inflated zone that meets the ring r_lo ≤ |p − c| ≤ r_hi, or None."""
+    for z in zones:
+        d = math.hypot(z.x_m - cx, z.y_m - cy)
+        rz = z.radius_m + inflate
+        if not (d + rz < r_lo or d - rz > r_hi):
+            return z
+    return None
+
+
+def _loiter(request: MissionRequest, simp: Simplified, radius: float, flown: float,
+            margin: float, warnings: list[str]) -> Loiter | None:
+    R_turn = request.vehicle.turn_radius_m
+    """Loiter at the target, or None (with a warning) when the trajectory stops short of it or
+    no centre near it keeps the flown circle inside the bounds and clear of the zones.
+
+    The ring the aircraft may occupy is [min(radius, flown) − margin, flown + margin]: it
+    captures the commanded circle from either side and settles on the flown radius."""
     t = request.target
     end = simp.points[-1]
     gap = math.hypot(end[0] - t.x_m, end[1] - t.y_m)
@@ -343,35 +503,93 @@ def _loiter(request: MissionRequest, simp: Simplified, R: float,
         warnings.append(f"the trajectory ends {gap:.1f} m from the target (arrival radius "
                         f"{request.planner.arrival_radius_m:g} m): no loiter item at the target")
         return None
-    radius = float(math.ceil(R))
     b = request.map.bounds
-    # Keep the circle inside the bounds (the inclusion fence) when the map allows: move the
-    # centre inwards; the orbit then passes |R − shift| from the target.
-    cx, cy = t.x_m, t.y_m
-    if b.x_max_m - b.x_min_m >= 2 * radius and b.y_max_m - b.y_min_m >= 2 * radius:
-        cx = min(max(cx, b.x_min_m + radius), b.x_max_m - radius)
-        cy = min(max(cy, b.y_min_m + radius), b.y_max_m - radius)
-        if (cx, cy) != (t.x_m, t.y_m):
-            warnings.append(f"the loiter centre is moved {math.hypot(cx - t.x_m, cy - t.y_m):.1f}"
-                            f" m inwards from the target so that the {radius:g} m circle stays "
-                            "inside the map bounds")
-    else:
-        warnings.append(f"the loiter circle (radius {radius:g} m) does not fit inside the map "
-                        "bounds, i.e. the inclusion fence")
+    outer = flown + margin
+    inner = max(0.0, min(radius, flown) - margin)
+    if b.x_max_m - b.x_min_m < 2 * outer or b.y_max_m - b.y_min_m < 2 * outer:
+        warnings.append(f"the loiter circle (flown radius {flown:.1f} m + {margin:g} m) does not "
+                        "fit inside the map bounds, i.e. the inclusion fence: no loiter item")
+        return None
     zones = request.map.no_fly_zones
     inflate = request.vehicle.safety_radius_m
     centres = np.array([[z.x_m, z.y_m] for z in zones], dtype=np.float64).reshape(-1, 2)
     radii = np.array([z.radius_m + inflate for z in zones], dtype=np.float64)
-    clear = leg_clearance(np.array(end), np.array([cx, cy]), centres, radii)
+    # The feasible centre (10 m grid, out to 300 m) whose flown circle passes nearest the
+    # target; ties go to the centre nearest the target.
+    best: tuple[float, float, float, float] | None = None
+    for dx in range(-300, 301, 10):
+        for dy in range(-300, 301, 10):
+            cx, cy = t.x_m + dx, t.y_m + dy
+            if not (b.x_min_m + outer <= cx <= b.x_max_m - outer
+                    and b.y_min_m + outer <= cy <= b.y_max_m - outer):
+                continue
+            d = math.hypot(dx, dy)
+            key = (abs(d - flown), d)
+            if best is not None and key >= best[:2]:
+                continue
+            if _circle_clear(cx, cy, inner, outer, zones, inflate) is not None:
+                continue
+            best = (key[0], key[1], cx, cy)
+    if best is None:
+        warnings.append(f"no loiter centre within 300 m of the target keeps the flown circle "
+                        f"({flown:.1f} m) inside the bounds and clear of the inflated zones: "
+                        "no loiter item")
+        return None
+    passing, moved, cx, cy = best
+    last, exit_xy = _exit_point(simp.points, (cx, cy), outer, b, R_turn + margin)
+    leave = exit_xy if exit_xy is not None else simp.points[last]
+    clear = leg_clearance(np.array(leave), np.array([cx, cy]), centres, radii)
     if len(clear) and float(np.min(clear)) < 0.0:
-        warnings.append(f"the leg from the trajectory end to the loiter centre crosses inflated "
+        warnings.append(f"the leg from the planned path to the loiter centre crosses inflated "
                         f"zone {zones[int(np.argmin(clear))].id!r}: no loiter item")
         return None
-    for z in zones:
-        d = math.hypot(z.x_m - cx, z.y_m - cy)
-        if abs(d - radius) < z.radius_m + inflate:
-            warnings.append(f"the loiter circle (radius {radius:g} m) passes within the inflated "
-                            f"no-fly zone {z.id!r}")
+    if moved > 0.05:
+        warnings.append(f"the loiter centre is {moved:.1f} m from the target so that the circle "
+                        f"the autopilot flies (radius {flown:.1f} m for {radius:g} m commanded, "
+                        f"+ {margin:g} m) stays inside the map bounds and clear of the inflated "
+                        f"zones; it passes {passing:.1f} m from the target")
+    if last < len(simp.points) - 1:
+        left = sum(math.dist(a, c) for a, c in itertools.pairwise([leave,
+                                                                   *simp.points[last + 1:]]))
+        warnings.append(f"the mission leaves the planned path for the loiter circle after "
+                        f"waypoint {last}"
+                        + ("" if exit_xy is None else f" at ({leave[0]:.0f}, {leave[1]:.0f}) m")
+                        + ": the last "
+                        f"{left:.0f} m of the planned path end within {R_turn + margin:.0f} m "
+                        "(turn radius + margin) of the map bounds or inside the circle, where "
+                        "the turn onto the circle would leave the fence")
+    if passing > request.planner.arrival_radius_m:
+        warnings.append(f"the loiter circle passes {passing:.1f} m from the target, more than "
+                        f"the arrival radius {request.planner.arrival_radius_m:g} m")
     origin = geo.require_origin(request.map)
     lat, lon, _ = geo.enu_to_wgs84(cx, cy, origin)
-    return Loiter(cx, cy, lat, lon, radius)
+    exit_wgs = None if exit_xy is None else geo.enu_to_wgs84(*exit_xy, origin)[:2]
+    return Loiter(cx, cy, lat, lon, radius, flown, True, last, passing, exit_xy, exit_wgs)
+
+
+def _exit_point(points: Sequence[tuple[float, float]], centre: tuple[float, float],
+                outer: float, b: Bounds, edge: float) -> tuple[int, tuple[float, float] | None]:
+    """Where the aircraft leaves the planned path for the loiter circle: the last point of the
+    path (5 m steps back from its end) outside the loiter disc and at least ``edge`` (turn
+    radius + margin) inside the bounds, so that the turn onto the circle stays in the fence.
+
+    Returns (k, p): the path is flown to waypoint k, then to p (None: p is waypoint k itself,
+    or the whole path is flown)."""
+
+    def ok(x: float, y: float) -> bool:
+        inside = min(x - b.x_min_m, b.x_max_m - x, y - b.y_min_m, b.y_max_m - y)
+        return math.dist((x, y), centre) > outer and inside >= edge
+
+    n = len(points)
+    if ok(*points[-1]):
+        return n - 1, None
+    for k in range(n - 2, -1, -1):
+        a, c = np.asarray(points[k]), np.asarray(points[k + 1])
+        length = float(np.linalg.norm(c - a))
+        for s in np.arange(length, 0.0, -5.0):
+            p = a + (c - a) * (s / length)
+            if ok(float(p[0]), float(p[1])):
+                return k, (float(p[0]), float(p[1]))
+        if ok(*points[k]):
+            return k, None
+    return 0, None

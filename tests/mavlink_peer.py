@@ -6,12 +6,19 @@ MISSION_REQUEST_INT → MISSION_ITEM_INT → MISSION_ACK; download: MISSION_REQU
 MISSION_COUNT → MISSION_REQUEST_INT → MISSION_ITEM_INT → MISSION_ACK), stores the items, and
 has the fault modes the exporter must survive.
 
-Conventions copied from the real autopilots:
+Storage written after the firmwares' source, independently of the exporter's own rules
+(services/export/storage.py), so that the read-back check is tested against a second reading:
 
-- ``px4``: items are stored and given back as uploaded.
-- ``ardupilot``: mission seq 0 is home. It is overwritten with the vehicle's real home when the
-  mission is downloaded, every ``current`` comes back 0, and the ``*_INT`` frames come back as
-  their plain twins (6 → 3, 5 → 0, 11 → 10): ArduPilot stores frames, not message types.
+- ``ardupilot`` (AP_Mission, MissionItemProtocol_Fence): an item becomes a command record
+  (16-bit ``p1``, a location with altitude in whole cm and a relative flag, or a command
+  struct such as the speed change) and is rebuilt from it on download. Mission seq 0 is home,
+  replaced by the real home on download. Commands without a location come back in frame 0 with
+  no position; NAV_WAYPOINT keeps radii as bytes, loiters keep whole-metre radii and a
+  direction bit, NAV_TAKEOFF whole degrees. Fence items come back in frame 0, param1 only.
+- ``px4`` (MavlinkMissionManager): an item becomes a ``mission_item`` (named fields for commands
+  with a position, the seven raw params for frame 2); position commands come back in frame 6/5
+  with only the fields stored (NAV_TAKEOFF loses its pitch); a command without a position in
+  any frame but 2 is refused (MAV_MISSION_UNSUPPORTED_FRAME). Fence items come back in frame 5.
 
 Fault modes (``fault``):
 
@@ -38,7 +45,9 @@ Run by hand: ``python tests/mavlink_peer.py --connect 14540 --autopilot ardupilo
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -55,8 +64,139 @@ Fault = Literal["error_ack", "drop_request", "never_answer", "silent", "alter_it
 
 ITEM_FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2",
                "param3", "param4", "x", "y", "z", "mission_type")
-INT_FRAME_TWINS = {6: 3, 5: 0, 11: 10}
-"""ArduPilot reports the plain frame for an item uploaded with its ``_INT`` twin."""
+AP_LOCATION = {16, 17, 18, 19, 21, 22, 30, 31, 82, 84, 85, 92, 94, 179, 188, 189, 191, 195,
+               201}
+PX4_POSITION = {16, 17, 19, 21, 22, 31, 84, 85, 195, 201}
+
+
+def _f(x: float) -> float:
+    """A C float."""
+    return float(struct.unpack("f", struct.pack("f", x))[0])
+
+
+def _to_u(x: float, limit: int) -> int:
+    return max(0, min(limit, int(_f(x))))
+
+
+def ardupilot_record(it: dict[str, Any]) -> dict[str, Any] | int:
+    """The AP_Mission command record of an uploaded item, or the MAV_MISSION result refusing it."""
+    cmd = it["command"]
+    rec: dict[str, Any] = {"id": cmd, "p1": 0}
+    if cmd == 16:
+        rec["p1"] = (min(255, _to_u(it["param3"], 65535)) << 8) | min(255, _to_u(it["param2"],
+                                                                                  65535))
+    elif cmd == 17:
+        rec["p1"] = _to_u(abs(it["param3"]), 65535)
+        rec["ccw"] = it["param3"] < 0
+    elif cmd == 31:
+        rec["p1"] = _to_u(abs(it["param2"]), 65535)
+        rec["ccw"] = it["param2"] < 0
+        rec["xtrack"] = it["param4"] > 0
+    elif cmd == 22:
+        rec["p1"] = _to_u(it["param1"], 65535)
+    elif cmd == 178:
+        rec["speed"] = (_to_u(it["param1"], 255), _f(it["param2"]), _f(it["param3"]))
+    if cmd in AP_LOCATION:
+        frame = it["frame"]
+        if frame not in (0, 2, 3, 5, 6, 10, 11):
+            return mav.MAV_MISSION_UNSUPPORTED_FRAME
+        rec["loc"] = (it["x"], it["y"], int(_f(_f(it["z"]) * 100.0)), frame in (3, 6, 10, 11),
+                      frame in (10, 11))
+    return rec
+
+
+def ardupilot_item(rec: dict[str, Any], seq: int) -> dict[str, Any]:
+    """``mission_cmd_to_mavlink_int``: the item rebuilt from a command record."""
+    out = dict(seq=seq, frame=0, command=rec["id"], current=0, autocontinue=1, param1=0.0,
+               param2=0.0, param3=0.0, param4=0.0, x=0, y=0, z=0.0,
+               mission_type=mav.MAV_MISSION_TYPE_MISSION)
+    cmd, p1 = rec["id"], rec["p1"]
+    if cmd == 16:
+        out.update(param2=float(p1 & 0xFF), param3=float(p1 >> 8))
+    elif cmd == 17:
+        out.update(param3=-float(p1) if rec["ccw"] else float(p1))
+    elif cmd == 31:
+        out.update(param2=-float(p1) if rec["ccw"] else float(p1),
+                   param4=1.0 if rec["xtrack"] else 0.0)
+    elif cmd == 22:
+        out.update(param1=float(p1))
+    elif cmd == 178:
+        out.update(param1=float(rec["speed"][0]), param2=rec["speed"][1],
+                   param3=rec["speed"][2])
+    if "loc" in rec:
+        lat, lng, alt_cm, relative, terrain = rec["loc"]
+        out.update(x=lat, y=lng, z=_f(_f(float(alt_cm)) * _f(0.01)),
+                   frame=10 if terrain else 3 if relative else 0)
+    return out
+
+
+def px4_record(it: dict[str, Any]) -> dict[str, Any] | int:
+    """PX4's ``mission_item`` of an uploaded item (MISSION_ITEM_INT mode), or the refusal."""
+    frame, cmd = it["frame"], it["command"]
+    if frame == 2:
+        return {"frame": 2, "cmd": cmd, "params": [_f(it[k]) for k in
+                                                   ("param1", "param2", "param3", "param4")],
+                "x": it["x"], "y": it["y"], "z": _f(it["z"]),
+                "autocontinue": it["autocontinue"]}
+    if frame not in (0, 3, 5, 6) or cmd not in PX4_POSITION:
+        return mav.MAV_MISSION_UNSUPPORTED_FRAME if cmd not in PX4_POSITION else \
+            mav.MAV_MISSION_UNSUPPORTED
+    rec: dict[str, Any] = {"frame": frame, "cmd": cmd, "lat": it["x"] * 1e-7,
+                           "lon": it["y"] * 1e-7, "alt": _f(it["z"]),
+                           "relative": frame in (3, 6), "autocontinue": it["autocontinue"]}
+    yaw = math.radians(_f(it["param4"])) % (2 * math.pi)
+    if cmd == 16:
+        rec.update(time_inside=_f(it["param1"]), acceptance=_f(it["param2"]), yaw=_f(yaw))
+    elif cmd == 17:
+        rec.update(loiter_radius=_f(it["param3"]), yaw=_f(yaw))
+    elif cmd in (21, 22):
+        rec.update(yaw=_f(yaw))
+    elif cmd == 31:
+        rec.update(force_heading=it["param1"] > 0, loiter_radius=_f(it["param2"]),
+                   xtrack=it["param4"] > 0)
+    return rec
+
+
+def px4_item(rec: dict[str, Any], seq: int) -> dict[str, Any]:
+    """``format_mavlink_mission_item`` in int mode."""
+    out = dict(seq=seq, frame=rec["frame"], command=rec["cmd"], current=0,
+               autocontinue=rec["autocontinue"], param1=0.0, param2=0.0, param3=0.0,
+               param4=0.0, x=0, y=0, z=0.0, mission_type=mav.MAV_MISSION_TYPE_MISSION)
+    if rec["frame"] == 2:
+        p = rec["params"]
+        out.update(param1=p[0], param2=p[1], param3=p[2], param4=p[3], x=rec["x"], y=rec["y"],
+                   z=rec["z"])
+        return out
+    out.update(x=round(rec["lat"] * 1e7), y=round(rec["lon"] * 1e7), z=rec["alt"],
+               frame=6 if rec["relative"] else 5)
+    cmd = rec["cmd"]
+
+    def deg(rad: float) -> float:
+        return _f(math.degrees(rad))
+
+    if cmd == 16:
+        out.update(param1=rec["time_inside"], param2=rec["acceptance"], param4=deg(rec["yaw"]))
+    elif cmd == 17:
+        out.update(param3=rec["loiter_radius"], param4=deg(rec["yaw"]))
+    elif cmd in (21, 22):
+        out.update(param4=deg(rec["yaw"]))
+    elif cmd == 31:
+        out.update(param1=1.0 if rec["force_heading"] else 0.0, param2=rec["loiter_radius"],
+                   param4=1.0 if rec["xtrack"] else 0.0)
+    return out
+
+
+def fence_item(it: dict[str, Any], autopilot: Autopilot) -> dict[str, Any]:
+    """A fence vertex or circle as each firmware gives it back."""
+    if autopilot == "ardupilot":
+        p1 = float(_to_u(it["param1"], 255)) if it["command"] in (5001, 5002) else \
+            _f(it["param1"])
+        return dict(it, frame=0, current=0, autocontinue=0, param1=p1, param2=0.0, param3=0.0,
+                    param4=0.0, z=0.0)
+    p1 = float(int(_f(it["param1"]) + 0.5)) if it["command"] in (5001, 5002) else \
+        _f(it["param1"])
+    return dict(it, frame=5, current=0, autocontinue=0, param1=p1, param2=0.0, param3=0.0,
+                param4=0.0, z=_f(it["z"]))
 
 
 @dataclass
@@ -227,6 +367,13 @@ class MavlinkPeer:
             item = {k: getattr(msg, k) for k in ITEM_FIELDS}
             if self._faulty("alter_item", up.mission_type) and msg.seq == self.fault_seq:
                 item.update({k: item[k] + v for k, v in self.alter.items()})
+            if up.mission_type == mav.MAV_MISSION_TYPE_MISSION and not (
+                    self.autopilot == "ardupilot" and msg.seq == 0):
+                rec = (ardupilot_record if self.autopilot == "ardupilot" else px4_record)(item)
+                if isinstance(rec, int):
+                    self._upload = None
+                    self._ack(msg, up.mission_type, rec)
+                    return
             up.items.append(item)
             self._log("item", up.mission_type, msg.seq)
         elif msg.seq > expected:
@@ -245,18 +392,29 @@ class MavlinkPeer:
         self._ack(msg, msg.mission_type, mav.MAV_MISSION_ACCEPTED)
 
     def _downloaded(self, mission_type: int) -> list[dict[str, Any]]:
+        """What the firmware gives back: each stored item through its record (see above)."""
         items = self.items(mission_type)
-        if self.autopilot != "ardupilot":
+        if mission_type == mav.MAV_MISSION_TYPE_FENCE:
+            return [fence_item(i, self.autopilot) for i in items]
+        if mission_type != mav.MAV_MISSION_TYPE_MISSION:
             return items
         out = []
         for item in items:
-            item = dict(item, current=0, frame=INT_FRAME_TWINS.get(item["frame"], item["frame"]))
-            if mission_type == mav.MAV_MISSION_TYPE_MISSION and item["seq"] == 0:
+            if self.autopilot == "ardupilot" and item["seq"] == 0:
                 lat, lon, alt = self.home
-                item.update(frame=mav.MAV_FRAME_GLOBAL, command=mav.MAV_CMD_NAV_WAYPOINT,
-                            param1=0.0, param2=0.0, param3=0.0, param4=0.0,
-                            x=round(lat * 1e7), y=round(lon * 1e7), z=alt)
-            out.append(item)
+                out.append(dict(item, frame=mav.MAV_FRAME_GLOBAL,
+                                command=mav.MAV_CMD_NAV_WAYPOINT, current=0, autocontinue=1,
+                                param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                                x=round(lat * 1e7), y=round(lon * 1e7), z=alt))
+                continue
+            if self.autopilot == "ardupilot":
+                rec = ardupilot_record(item)
+                assert not isinstance(rec, int)
+                out.append(ardupilot_item(rec, item["seq"]))
+            else:
+                rec = px4_record(item)
+                assert not isinstance(rec, int)
+                out.append(px4_item(rec, item["seq"]))
         return out
 
     def _on_mission_request_list(self, msg: Any) -> None:

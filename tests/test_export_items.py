@@ -26,6 +26,10 @@ from planners.mission_items import (
 )
 
 
+AIRBORNE = ExportSettings(start="airborne")
+"""The planned waypoints from the first one on, as the tests of the mapping need them."""
+
+
 @pytest.fixture(scope="module")
 def path() -> np.ndarray:
     return s_curve()
@@ -33,10 +37,13 @@ def path() -> np.ndarray:
 
 def test_waypoints_land_where_the_trajectory_is(path: np.ndarray) -> None:
     req = request(default_zones(path))
-    ex = build_export(req, [tuple(p) for p in path])
+    ex = build_export(req, [tuple(p) for p in path], AIRBORNE)
     assert len(ex.waypoints) == ex.simplification.count
-    for wp, item in zip(ex.waypoints, [i for i in ex.mission_items()
-                                       if i.command == MAV_CMD_NAV_WAYPOINT], strict=True):
+    flown = [i for i in ex.mission_items() if i.command == MAV_CMD_NAV_WAYPOINT]
+    if ex.loiter is not None and ex.loiter.exit_xy is not None:
+        flown = flown[:-1]  # the point where the path is left for the loiter circle
+    for wp, item in zip(ex.waypoints[ex.first_waypoint:ex.last_waypoint + 1], flown,
+                        strict=True):
         e, n, _ = geo.wgs84_to_enu(item.lat_deg, item.lon_deg, ORIGIN)
         # the 1e-7° integer encoding is ~1.1 cm of latitude
         assert math.hypot(e - wp.x_m, n - wp.y_m) < 0.02
@@ -46,7 +53,7 @@ def test_waypoints_land_where_the_trajectory_is(path: np.ndarray) -> None:
 
 def test_mission_item_sequence_px4_and_ardupilot(path: np.ndarray) -> None:
     req = request(default_zones(path))
-    ex = build_export(req, [tuple(p) for p in path])
+    ex = build_export(req, [tuple(p) for p in path], AIRBORNE)
     px4 = ex.mission_items(home_item=False)
     ap = ex.mission_items(home_item=True)
     assert [i.seq for i in px4] == list(range(len(px4)))
@@ -63,16 +70,23 @@ def test_mission_item_sequence_px4_and_ardupilot(path: np.ndarray) -> None:
     assert px4[1].param2 == pytest.approx(req.vehicle.airspeed_m_s)
     loiter = px4[-1]
     assert loiter.command == MAV_CMD_NAV_LOITER_UNLIM
-    lat, lon, _ = geo.enu_to_wgs84(*TARGET, ORIGIN)
+    assert ex.loiter is not None
+    lat, lon, _ = geo.enu_to_wgs84(ex.loiter.x_m, ex.loiter.y_m, ORIGIN)
     assert (loiter.x, loiter.y) == (round(lat * 1e7), round(lon * 1e7))
+    # explicit radius and direction: + is clockwise
     assert loiter.param3 == math.ceil(req.vehicle.turn_radius_m) == 95
+    # the flown circle passes within the arrival radius of the target
+    tx, ty = TARGET
+    d = math.hypot(ex.loiter.x_m - tx, ex.loiter.y_m - ty)
+    assert abs(d - ex.loiter.flown_radius_m) == pytest.approx(ex.loiter.target_pass_m)
 
 
 def test_acceptance_radius_rule() -> None:
     pts = [(0.0, 0.0), (300.0, 0.0), (340.0, 0.0), (340.0, 500.0)]
     r = acceptance_radii(pts, turn_radius_m=94.6, arrival_radius_m=15.0)
-    assert r == pytest.approx([94.6, 20.0, 20.0, 15.0])
+    assert r == [94.0, 20.0, 20.0, 15.0]  # whole metres, rounded down: ArduPlane keeps bytes
     assert acceptance_radii([(0.0, 0.0), (0.5, 0.0), (0.5, 9.0)], 94.6, 15.0)[0] == 1.0
+    assert acceptance_radii([(0.0, 0.0), (900.0, 0.0)], 400.0, 15.7) == [255.0, 15.0]
 
 
 def test_geofence_is_inflated_zones_and_bounds(path: np.ndarray) -> None:
@@ -99,7 +113,7 @@ def test_altitude_ceiling_warns_or_refuses(path: np.ndarray) -> None:
         build_export(request(), xy, ExportSettings(strict=True))
     assert err.value.field == "altitude_m" and "--strict" in str(err.value)
     low = build_export(request(altitude_m=100.0), xy, ExportSettings(strict=True))
-    assert low.altitude_m == 100.0 and not low.warnings
+    assert low.altitude_m == 100.0 and not any("ceiling" in w for w in low.warnings)
     over = build_export(request(), xy, ExportSettings(altitude_m=90.0, ceiling_m=80.0))
     assert over.altitude_m == 90.0 and "ceiling 80 m" in over.warnings[0]
 
@@ -112,13 +126,13 @@ def test_no_origin_and_no_waypoints_are_clear_errors(path: np.ndarray) -> None:
 
 
 def test_short_trajectory_gets_no_loiter_and_says_why(path: np.ndarray) -> None:
-    ex = build_export(request(altitude_m=100.0), [tuple(p) for p in path[:300]])
+    ex = build_export(request(altitude_m=100.0), [tuple(p) for p in path[:300]], AIRBORNE)
     assert ex.loiter is None
     assert any("from the target" in w for w in ex.warnings)
     assert all(i.command != MAV_CMD_NAV_LOITER_UNLIM for i in ex.mission_items())
     no = build_export(request(altitude_m=100.0), [tuple(p) for p in path],
-                      ExportSettings(loiter=False))
-    assert no.loiter is None and not no.warnings
+                      ExportSettings(loiter=False, start="airborne"))
+    assert no.loiter is None and all("airborne start" in w for w in no.warnings)
 
 
 def test_trajectory_through_a_zone_warns_or_refuses() -> None:
@@ -141,14 +155,16 @@ def test_wgs84_round_trip_anywhere(lat: float, lon: float, alt: float, x: float,
 
     origin = GeodeticOrigin(lat_deg=lat, lon_deg=lon, alt_m=alt)
     req = request(origin=origin, altitude_m=50.0)
-    ex = build_export(req, [(0.0, 0.0), (x, y)], ExportSettings(loiter=False))
-    for wp, item in zip(ex.waypoints, [i for i in ex.mission_items() if i.command == 16],
+    ex = build_export(req, [(0.0, 0.0), (x, y)], ExportSettings(loiter=False, start="airborne"))
+    for wp, item in zip(ex.waypoints[ex.first_waypoint:ex.last_waypoint + 1],
+                        [i for i in ex.mission_items() if i.command == 16],
                         strict=True):
         e, n, _ = geo.wgs84_to_enu(item.lat_deg, item.lon_deg, origin)
         assert math.hypot(e - wp.x_m, n - wp.y_m) < 0.03
 
 
-def test_loiter_near_the_map_edge_moves_inwards() -> None:
+def test_loiter_near_the_map_edge_holds_the_flown_radius() -> None:
+    from planners.autopilot_nav import ARDUPLANE
     from planners.scenarios import default_mission
 
     req = default_mission()  # the target lies less than a turn radius inside the bounds
@@ -156,13 +172,28 @@ def test_loiter_near_the_map_edge_moves_inwards() -> None:
     assert t.x_m > b.x_max_m - 95.0 and t.y_m > b.y_max_m - 95.0
     straight = [(req.start.x_m + k / 100 * (t.x_m - req.start.x_m),
                  req.start.y_m + k / 100 * (t.y_m - req.start.y_m)) for k in range(101)]
-    ex = build_export(req, straight, ExportSettings(ceiling_m=300.0))
+    ex = build_export(req, straight, ExportSettings(ceiling_m=300.0, firmware="ardupilot",
+                                                    start="airborne"))
     lo = ex.loiter
     assert lo is not None and lo.radius_m == 95.0
-    assert b.contains(lo.x_m, lo.y_m, margin_m=lo.radius_m - 1e-9)
-    assert (lo.x_m, lo.y_m) == pytest.approx((b.x_max_m - 95.0, b.y_max_m - 95.0))
-    shift = math.hypot(lo.x_m - t.x_m, lo.y_m - t.y_m)
-    assert any(f"loiter centre is moved {shift:.1f} m inwards" in w for w in ex.warnings)
+    alt = req.map.origin.alt_m + req.altitude_m  # type: ignore[union-attr]
+    assert lo.flown_radius_m == pytest.approx(ARDUPLANE.flown_radius_m(95.0, alt, 23.15))
+    assert lo.flown_radius_m > 110.0  # 95 m × (TAS/EAS)² × (1 + overshoot) at 1,044 m AMSL
+    # the circle actually flown, plus the margin, stays inside the fence (the bounds)
+    assert b.contains(lo.x_m, lo.y_m, margin_m=lo.flown_radius_m + ARDUPLANE.margin_m - 1e-9)
+    # and clear of every inflated zone
+    for z in req.map.no_fly_zones:
+        d = math.hypot(z.x_m - lo.x_m, z.y_m - lo.y_m)
+        rz = z.radius_m + req.vehicle.safety_radius_m
+        assert d + rz < lo.radius_m - ARDUPLANE.margin_m or \
+            d - rz > lo.flown_radius_m + ARDUPLANE.margin_m
+    assert any("loiter centre is" in w and "stays inside the map bounds" in w
+               for w in ex.warnings)
+    # the waypoints near the corner are left out: the turn onto the circle would leave the fence
+    wp = ex.waypoints[ex.last_waypoint]
+    x, y = lo.exit_xy if lo.exit_xy is not None else (wp.x_m, wp.y_m)
+    edge = min(x - b.x_min_m, b.x_max_m - x, y - b.y_min_m, b.y_max_m - y)
+    assert edge >= req.vehicle.turn_radius_m + ARDUPLANE.margin_m
 
 
 def test_turn_check_models_corners_as_arcs() -> None:
@@ -186,7 +217,7 @@ def test_turn_check_models_corners_as_arcs() -> None:
     zone = NoFlyZone(id="inner", x_m=500.0 - off, y_m=-600.0 + off, radius_m=10.0)
     ex = build_export(request([zone], altitude_m=100.0),
                       [(30.0, -600.0), (500.0, -600.0), (500.0, -100.0)],
-                      ExportSettings(loiter=False))
+                      ExportSettings(loiter=False, start="airborne"))
     assert ex.simplification.min_clearance_m == pytest.approx(off - 15.0)  # legs clear it
     assert ex.turns.min_clearance_m == pytest.approx(-15.0, abs=1e-6)
     assert any("the turn at waypoint 1 comes 15.0 m into" in w and "'inner'" in w

@@ -96,8 +96,10 @@ def test_ardupilot_frame_twins_verify_equal() -> None:
         back = run_with_mission_raw(port, body)
     assert [i.frame for i in back[1:]] == [3, 3, 3] and [i.current for i in back] == [0] * 4
     notes: list[str] = []
-    assert compare(items, back, skip_home=True, notes=notes) == []
-    assert sum("frame 6 came back as 3" in n for n in notes) == 3
+    assert compare(items, back, firmware="ardupilot", skip_home=True, notes=notes) == []
+    # the same download is wrong for PX4, which gives back frame 6
+    assert [m.field for m in compare(items, back, firmware="px4", skip_home=True)] == \
+        ["frame"] * 3
 
 
 def test_verify_catches_a_vehicle_that_changed_an_item(export: MissionExport) -> None:
@@ -116,7 +118,9 @@ def test_verify_catches_a_vehicle_that_changed_an_item(export: MissionExport) ->
     port = free_udp_port()
     with MavlinkPeer(port, fault="alter_item", fault_seq=0, fault_mission_type=0,
                      alter={"z": 0.004}):
-        assert upload(export, url(port), **FAST).verified  # within 1 cm
+        # PX4 keeps a 32-bit float altitude: a 4 mm change is a change
+        assert [(m.seq, m.field) for m in upload(export, url(port), **FAST).mismatches] == \
+            [(0, "altitude_m")]
 
 
 def test_error_ack_names_the_item_and_keeps_the_previous_mission(export: MissionExport) -> None:

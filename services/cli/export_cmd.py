@@ -10,9 +10,11 @@ from typing import Any
 from planners.mission_items import DEFAULT_CEILING_M, ExportError, ExportSettings
 from planners.simplify import DEFAULT_TOLERANCE_M
 from services.cli.common import CliError, handles_errors, print_json, read_json
-from services.export.mavsdk_upload import DEFAULT_CONNECT_TIMEOUT_S, UploadError
+from services.export.mavsdk_upload import DEFAULT_CONNECT_TIMEOUT_S, UploadError, probe
+from services.export.report import ExportSummary
 from services.export.service import export_source
 from services.export.source import load_source
+from services.export.storage import Firmware
 
 
 def register(subparsers: Any) -> None:
@@ -43,10 +45,23 @@ def register(subparsers: Any) -> None:
     p.add_argument("--altitude", type=float, default=None, metavar="M",
                    help="altitude above home instead of the request's altitude_m")
     p.add_argument("--no-loiter", action="store_true", help="no loiter item at the target")
-    p.add_argument("--firmware", choices=("px4", "ardupilot"), default="px4",
-                   help="firmwareType of the .plan file (default px4)")
+    p.add_argument("--firmware", choices=("px4", "ardupilot"), default=None,
+                   help="conventions of the files and whose navigation the circles are sized "
+                        "for (default: the autopilot's with --mavsdk, else px4)")
     p.add_argument("--connect-timeout", type=float, default=DEFAULT_CONNECT_TIMEOUT_S,
                    metavar="S", help="wait this long for the autopilot's heartbeat (default 10)")
+    p.add_argument("--system-id", type=int, default=None, metavar="N",
+                   help="upload only to the autopilot with this MAVLink system id")
+    p.add_argument("--start", choices=("ground", "airborne"), default="ground",
+                   help="ground (default): NAV_TAKEOFF and a climb circle before the planned "
+                        "path; airborne: start at the first planned waypoint")
+    p.add_argument("--takeoff-altitude", type=float, default=30.0, metavar="M",
+                   help="NAV_TAKEOFF altitude above home (default 30 m)")
+    p.add_argument("--takeoff-pitch", type=float, default=15.0, metavar="DEG",
+                   help="NAV_TAKEOFF minimum pitch (default 15°)")
+    p.add_argument("--end", choices=("loiter", "rtl"), default="loiter",
+                   help="loiter (default): loiter at the target until told otherwise; rtl: two "
+                        "turns there, then return to launch")
     p.add_argument("--json", action="store_true", help="print the export summary as JSON")
     p.set_defaults(func=run)
 
@@ -96,6 +111,11 @@ class _PlanningBar:
             self.bar.close()
 
 
+def _warn(summary: ExportSummary) -> None:
+    for w in summary.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+
+
 def _check(args: argparse.Namespace) -> None:
     if not args.tolerance >= 0:
         raise CliError(f"--tolerance: must be ≥ 0 m, got {args.tolerance:g}")
@@ -105,6 +125,12 @@ def _check(args: argparse.Namespace) -> None:
         raise CliError(f"--altitude: must be > 0 m, got {args.altitude:g}")
     if not args.connect_timeout > 0:
         raise CliError(f"--connect-timeout: must be > 0 s, got {args.connect_timeout:g}")
+    if not args.takeoff_altitude > 0:
+        raise CliError(f"--takeoff-altitude: must be > 0 m, got {args.takeoff_altitude:g}")
+    if not 0 <= args.takeoff_pitch <= 45:
+        raise CliError(f"--takeoff-pitch: must be 0–45°, got {args.takeoff_pitch:g}")
+    if args.system_id is not None and not 1 <= args.system_id <= 255:
+        raise CliError(f"--system-id: must be 1–255, got {args.system_id}")
     for opt in ("qgc", "wpl", "plot"):
         path = getattr(args, opt)
         if path is not None and not Path(path).parent.resolve().is_dir():
@@ -114,9 +140,31 @@ def _check(args: argparse.Namespace) -> None:
 @handles_errors
 def run(args: argparse.Namespace) -> int:
     _check(args)
+    firmware: Firmware | None = args.firmware
+    if args.mavsdk is not None:
+        # Before any planning: a wrong URL, a refused connection or a silent autopilot fail now.
+        try:
+            probed = probe(args.mavsdk, connect_timeout_s=args.connect_timeout,
+                           system_id=args.system_id)
+        except UploadError as exc:
+            if args.json:
+                print_json(exc.report)
+            raise CliError(f"--mavsdk: {exc}") from None
+        found: Firmware | None = ("ardupilot" if probed.autopilot == "ardupilot" else
+                                  "px4" if probed.autopilot == "px4" else None)
+        if found is not None:
+            if firmware is not None and firmware != found:
+                print(f"warning: --firmware {firmware}, but the autopilot is {found}: using "
+                      f"{found}'s conventions", file=sys.stderr)
+            firmware = found
+    if firmware is None:
+        firmware = "px4"
     settings = ExportSettings(tolerance_m=args.tolerance, ceiling_m=args.ceiling,
                               strict=args.strict, loiter=not args.no_loiter,
-                              altitude_m=args.altitude)
+                              altitude_m=args.altitude, start=args.start,
+                              takeoff_altitude_m=args.takeoff_altitude,
+                              takeoff_pitch_deg=args.takeoff_pitch, end=args.end,
+                              firmware=firmware)
     bar = _Bar(enabled=args.mavsdk is not None and sys.stderr.isatty())
     planning = _PlanningBar()
     try:
@@ -125,25 +173,24 @@ def run(args: argparse.Namespace) -> int:
         finally:
             planning.close()
         summary = export_source(source, settings, qgc=args.qgc, wpl=args.wpl, plot=args.plot,
-                                mavsdk_url=args.mavsdk, firmware=args.firmware,
-                                connect_timeout_s=args.connect_timeout, progress=bar)
+                                mavsdk_url=args.mavsdk, firmware=firmware,
+                                connect_timeout_s=args.connect_timeout, progress=bar,
+                                system_id=args.system_id)
     except ExportError as exc:
         raise CliError(f"{args.source}: {exc}") from None
     except UploadError as exc:
         bar.close()
+        if exc.summary is not None:
+            _warn(exc.summary)
         if args.json:
-            print_json(exc.report)
+            print_json(exc.summary if exc.summary is not None else exc.report)
         raise CliError(f"--mavsdk: {exc}") from None
     bar.close()
-    for w in summary.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+    _warn(summary)
     if summary.mavsdk is not None and not summary.mavsdk.verified:
         if args.json:
             print_json(summary)
-        m = summary.mavsdk.mismatches[0]
-        raise CliError(f"--mavsdk: read-back differs: {m.kind} seq {m.seq} {m.field} uploaded "
-                       f"{m.uploaded!r}, read back {m.downloaded!r} "
-                       f"({len(summary.mavsdk.mismatches)} differences)")
+        raise CliError(f"--mavsdk: {summary.mavsdk.error}")
     if args.json:
         print_json(summary)
     else:
@@ -158,6 +205,17 @@ def run(args: argparse.Namespace) -> int:
               f"{s.max_corner_cut_m:.2f} m{turn}")
         print(f"altitude {s.altitude_m:g} m above home, cruise {s.cruise_speed_m_s:g} m/s, "
               f"geofence {s.geofence_circles} exclusion circles")
+        if s.takeoff is not None:
+            t = s.takeoff
+            print(f"ground start: takeoff to {t.altitude_m:g} m at {t.pitch_deg:g}° pitch, climb "
+                  f"on a {t.climb_radius_m:g} m circle ({t.climb_flown_radius_m:.1f} m flown by "
+                  f"{s.nav_firmware}), join the plan before waypoint {t.join_waypoint}")
+        else:
+            print("airborne start: the mission begins at the first planned waypoint")
+        if s.loiter_radius_m is not None:
+            turn = "clockwise" if s.loiter_clockwise else "counter-clockwise"
+            print(f"loiter {s.loiter_radius_m:g} m {turn} ({s.loiter_flown_radius_m:.1f} m "
+                  f"flown), {s.end} at the end")
         if s.qgc:
             print(f"wrote {s.qgc}")
         if s.wpl:

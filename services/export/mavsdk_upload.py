@@ -27,6 +27,7 @@ from mavsdk.logging import LogLevel, log_subscribe
 
 from planners.mission_items import MissionExport, RawItem
 from services.export.report import UploadReport, compare, describe
+from services.export.storage import Firmware
 
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 """How long to wait for an autopilot's HEARTBEAT."""
@@ -47,6 +48,8 @@ class UploadError(RuntimeError):
         super().__init__(message)
         report.error = message
         self.report = report
+        self.summary: Any = None
+        """The export summary when the error came during an export (service.export_source)."""
 
 
 def connection_url(url: str) -> str:
@@ -167,10 +170,60 @@ def _mission_failure(exc: MissionRawError, items: list[RawItem], home_item: bool
     return f"mission upload failed {where} {label} of {n} ({describe(items[k])}): {why}; {kept}"
 
 
-async def upload_async(export: MissionExport, url: str, *,
-                       connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
-                       step_timeout_s: float = DEFAULT_STEP_TIMEOUT_S,
-                       progress: Progress | None = None) -> UploadReport:
+REFUSED_PATTERNS = ("Connection refused", "connection refused")
+POLL_S = 0.2
+
+
+def _autopilot_name(kind: Any) -> str:
+    return {Autopilot.PX4: "px4", Autopilot.ARDUPILOT: "ardupilot"}.get(
+        kind, str(getattr(kind, "name", kind)).lower())
+
+
+async def _connect(sdk: Mavsdk, url: str, murl: str, report: UploadReport, log_sink: list[str],
+                   connect_timeout_s: float, system_id: int | None) -> Any:
+    """The autopilot on ``url``, or an UploadError that says why not as soon as it is known:
+    the connection refused (at once), no heartbeat within the timeout (naming any non-autopilot
+    systems heard), or an autopilot with another system id."""
+    t0 = time.monotonic()
+    try:
+        await sdk.add_any_connection(murl)
+    except MavsdkConnectionError as exc:
+        raise UploadError(f"cannot open {url}: {exc}", report) from None
+    deadline = t0 + connect_timeout_s
+    others: set[int] = set()
+    while True:
+        refused = [m for m in log_sink if any(p in m for p in REFUSED_PATTERNS)]
+        if refused:
+            raise UploadError(f"cannot connect to {url}: connection refused (nothing listens "
+                              "there: is the autopilot running?)", report)
+        left = deadline - time.monotonic()
+        system = await sdk.first_autopilot(timeout_s=max(0.0, min(POLL_S, left)))
+        if system is not None:
+            sid = int(await system.get_system_id())
+            if system_id is None or sid == system_id:
+                return system
+            others.add(sid)
+        if time.monotonic() >= deadline:
+            break
+    heard = []
+    for sys_ in await sdk.get_systems():
+        sid = int(await sys_.get_system_id())
+        if not await sys_.has_autopilot():
+            heard.append(f"system {sid} (no autopilot)")
+        elif sid in others:
+            heard.append(f"autopilot system {sid}")
+    if system_id is not None and others:
+        raise UploadError(f"the autopilot on {url} is system {sorted(others)[0]}, not "
+                          f"{system_id} (wrong system)", report)
+    tail = f"; heard only {', '.join(heard)}" if heard else ""
+    raise UploadError(f"no autopilot heartbeat on {url} within {connect_timeout_s:g} s{tail}",
+                      report)
+
+
+async def probe_async(url: str, *, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+                      system_id: int | None = None) -> UploadReport:
+    """Connect, wait for the autopilot and read its type; nothing is uploaded. Raises
+    UploadError like :func:`upload_async`. Run before planning so that a wrong URL fails fast."""
     report = UploadReport(url=url)
     try:
         murl = connection_url(url)
@@ -182,16 +235,41 @@ async def upload_async(export: MissionExport, url: str, *,
     try:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as sdk:
-            try:
-                await sdk.add_any_connection(murl)
-            except MavsdkConnectionError as exc:
-                raise UploadError(f"cannot open {url}: {exc}", report) from None
+            system = await _connect(sdk, url, murl, report, log_sink, connect_timeout_s,
+                                    system_id)
+            report.connect_s = time.monotonic() - t0
+            report.autopilot = _autopilot_name(await system.autopilot_type())
+    finally:
+        _MavsdkLog.release(log_sink)
+        report.mavsdk_warnings = log_sink
+    return report
+
+
+def probe(url: str, **kwargs: Any) -> UploadReport:
+    """Blocking :func:`probe_async`."""
+    return asyncio.run(probe_async(url, **kwargs))
+
+
+async def upload_async(export: MissionExport, url: str, *,
+                       connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+                       step_timeout_s: float = DEFAULT_STEP_TIMEOUT_S,
+                       progress: Progress | None = None,
+                       system_id: int | None = None) -> UploadReport:
+    report = UploadReport(url=url)
+    try:
+        murl = connection_url(url)
+    except ValueError as exc:
+        raise UploadError(str(exc), report) from None
+    log_sink: list[str] = []
+    _MavsdkLog.collect(log_sink)
+    t0 = time.monotonic()
+    try:
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as sdk:
             if progress is not None:
                 progress("connect", 0.0)
-            system = await sdk.first_autopilot(timeout_s=connect_timeout_s)
-            if system is None:
-                raise UploadError(f"no autopilot heartbeat on {url} within "
-                                  f"{connect_timeout_s:g} s", report)
+            system = await _connect(sdk, url, murl, report, log_sink, connect_timeout_s,
+                                    system_id)
             report.connect_s = time.monotonic() - t0
             await _transfer(system, export, report, step_timeout_s, progress)
     finally:
@@ -203,8 +281,7 @@ async def upload_async(export: MissionExport, url: str, *,
 async def _transfer(system: Any, export: MissionExport, report: UploadReport,
                     step_timeout_s: float, progress: Progress | None) -> None:
     kind = await system.autopilot_type()
-    report.autopilot = {Autopilot.PX4: "px4", Autopilot.ARDUPILOT: "ardupilot"}.get(
-        kind, str(getattr(kind, "name", kind)).lower())
+    report.autopilot = _autopilot_name(kind)
     ardupilot = kind == Autopilot.ARDUPILOT
     report.home_convention = "ardupilot" if ardupilot else "px4"
     if kind not in (Autopilot.PX4, Autopilot.ARDUPILOT):
@@ -249,11 +326,20 @@ async def _transfer(system: Any, export: MissionExport, report: UploadReport,
             raise UploadError(f"read-back failed: {_reason(exc.result)}; the mission and the "
                               "geofence were stored but are not verified", report) from None
         report.download_s = time.monotonic() - t
+        firmware: Firmware = "ardupilot" if ardupilot else "px4"
+        if export.nav.firmware != firmware:
+            report.notes.append(f"the circles were sized for {export.nav.firmware}'s navigation, "
+                                f"the autopilot is {firmware}")
         report.mismatches = compare(mission, [from_mavsdk(m) for m in got_mission],
-                                    skip_home=ardupilot, notes=report.notes)
+                                    firmware=firmware, skip_home=ardupilot, notes=report.notes)
         report.mismatches += compare(fence, [from_mavsdk(m) for m in got_fence],
-                                     kind="geofence", notes=report.notes)
+                                     firmware=firmware, kind="geofence", notes=report.notes)
         report.verified = not report.mismatches
+        if report.mismatches:
+            m = report.mismatches[0]
+            report.error = (f"read-back differs: {m.kind} seq {m.seq} {m.field} uploaded "
+                            f"{m.uploaded!r}, read back {m.downloaded!r} "
+                            f"({len(report.mismatches)} differences)")
         if progress is not None:
             progress("verify", 1.0)
     finally:

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
 from planners.mission_items import RawItem
+from services.export.storage import MODELLED_COMMANDS, Firmware, stored_form
 
-FRAME_TWINS = {5: 0, 6: 3, 11: 10}
-"""``*_INT`` frames and their plain twins mean the same; ArduPilot reports the plain one."""
-ALTITUDE_TOLERANCE_M = 0.01
-COMMAND_NAMES = {16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 178: "DO_CHANGE_SPEED",
+VALUE_TOLERANCE = 1e-6
+"""Relative tolerance on params and altitude after the storage rules (32-bit floats)."""
+COMMAND_NAMES = {16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 18: "NAV_LOITER_TURNS",
+                 20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 22: "NAV_TAKEOFF",
+                 31: "NAV_LOITER_TO_ALT", 178: "DO_CHANGE_SPEED",
                  5001: "NAV_FENCE_POLYGON_VERTEX_INCLUSION", 5004: "NAV_FENCE_CIRCLE_EXCLUSION"}
 
 
@@ -23,6 +26,8 @@ class Mismatch(BaseModel):
     field: str
     uploaded: Any
     downloaded: Any
+    expected: Any = None
+    """What the firmware's storage rules say should have come back (services/export/storage)."""
 
 
 class UploadReport(BaseModel):
@@ -47,6 +52,26 @@ class UploadReport(BaseModel):
     error: str | None = None
 
 
+class TakeoffSummary(BaseModel):
+    """The ground start: NAV_TAKEOFF, then the climb circle that joins the planned path."""
+
+    launch_lat_deg: float
+    launch_lon_deg: float
+    heading_deg: float
+    """Launch heading the climb-out was checked for, ° counter-clockwise from East."""
+    altitude_m: float
+    pitch_deg: float
+    climb_centre_xy_m: tuple[float, float]
+    climb_radius_m: float
+    climb_flown_radius_m: float
+    climb_clockwise: bool
+    join_xy_m: tuple[float, float]
+    join_waypoint: int
+    """The first planned waypoint flown after the circle."""
+    skipped_m: float
+    """Planned path before the join point, not flown."""
+
+
 class ExportSummary(BaseModel):
     """``skytether export --json`` and the exporter service's answer."""
 
@@ -64,6 +89,16 @@ class ExportSummary(BaseModel):
     cruise_speed_m_s: float
     turn_radius_m: float
     loiter_radius_m: float | None
+    loiter_flown_radius_m: float | None = None
+    loiter_clockwise: bool | None = None
+    loiter_target_pass_m: float | None = None
+    start: Literal["ground", "airborne"] = "ground"
+    end: Literal["loiter", "rtl"] = "loiter"
+    nav_firmware: Literal["px4", "ardupilot"] = "px4"
+    """Whose navigation the circles were sized for."""
+    takeoff: TakeoffSummary | None = None
+    first_waypoint: int = 0
+    last_waypoint: int = 0
     geofence_circles: int
     warnings: list[str] = Field(default_factory=list)
     qgc: str | None = None
@@ -79,16 +114,25 @@ def describe(item: RawItem) -> str:
     return name
 
 
-def same_frame(a: int, b: int) -> bool:
-    return FRAME_TWINS.get(a, a) == FRAME_TWINS.get(b, b)
+def _close(a: float, b: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= VALUE_TOLERANCE * max(1.0, abs(a))
+
+
+FIELDS = ("frame", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z")
+FIELD_NAMES = {"x": "lat_deg", "y": "lon_deg", "z": "altitude_m"}
 
 
 def compare(uploaded: list[RawItem], downloaded: list[RawItem], *,
-            kind: Literal["mission", "geofence"] = "mission", skip_home: bool = False,
-            notes: list[str] | None = None) -> list[Mismatch]:
-    """Item-by-item check: count, command, frame (twins equal), lat/lon to 1e-7° (the integer
-    encoding, exactly), altitude to 1 cm. Param differences go to ``notes`` only.
-    ``skip_home`` skips mission seq 0, which ArduPilot replaces with the real home."""
+            firmware: Firmware = "px4", kind: Literal["mission", "geofence"] = "mission",
+            skip_home: bool = False, notes: list[str] | None = None) -> list[Mismatch]:
+    """Item-by-item check of a download against what ``firmware`` stores of each uploaded item
+    (:func:`services.export.storage.stored_form`): count, command, frame, autocontinue, the four
+    params, lat/lon exactly (1e-7° integers) and the altitude, all within 32-bit float
+    precision. ``current`` marks the executing command and is not compared. ``skip_home``
+    skips mission seq 0, ArduPilot's home. Where the firmware keeps less than was uploaded (a
+    radius as whole metres), ``notes`` say so once per item."""
     notes = notes if notes is not None else []
     out: list[Mismatch] = []
     if len(uploaded) != len(downloaded):
@@ -102,24 +146,28 @@ def compare(uploaded: list[RawItem], downloaded: list[RawItem], *,
                              f"{d.lat_deg:.7f}°, {d.lon_deg:.7f}°, {d.z:g} m")
             continue
 
-        def bad(field: str, a: Any, b: Any, seq: int = u.seq) -> None:
-            out.append(Mismatch(kind=kind, seq=seq, field=field, uploaded=a, downloaded=b))
+        def bad(field: str, a: Any, b: Any, seq: int = u.seq, e: Any = None) -> None:
+            out.append(Mismatch(kind=kind, seq=seq, field=FIELD_NAMES.get(field, field),
+                                uploaded=a, downloaded=b, expected=e))
 
         if u.command != d.command:
             bad("command", u.command, d.command)
-        if not same_frame(u.frame, d.frame):
-            bad("frame", u.frame, d.frame)
-        elif u.frame != d.frame:
-            notes.append(f"{kind} seq {u.seq}: frame {u.frame} came back as {d.frame} "
-                         "(same meaning)")
-        if u.x != d.x:
-            bad("lat_deg", u.lat_deg, d.lat_deg)
-        if u.y != d.y:
-            bad("lon_deg", u.lon_deg, d.lon_deg)
-        if u.is_position and abs(u.z - d.z) > ALTITUDE_TOLERANCE_M:
-            bad("altitude_m", u.z, d.z)
-        for k in ("param1", "param2", "param3", "param4"):
-            a, b = getattr(u, k), getattr(d, k)
-            if abs(a - b) > 1e-5 * max(1.0, abs(a)):
-                notes.append(f"{kind} seq {u.seq}: {k} {a:g} came back as {b:g}")
+            continue
+        expect = stored_form(u, firmware)
+        fields = FIELDS if u.command in MODELLED_COMMANDS else ("x", "y")
+        for f in fields:
+            a, b, up = getattr(expect, f), getattr(d, f), getattr(u, f)
+            if f in ("x", "y"):
+                if a != b:
+                    bad(f, up / 1e7, b / 1e7, e=a / 1e7)
+            elif f in ("frame", "autocontinue"):
+                if a != b:
+                    bad(f, up, b, e=a)
+            elif not _close(a, b):
+                bad(f, up, b, e=a)
+        lossy = [f"{f} {getattr(u, f):g} as {getattr(expect, f):g}"
+                 for f in ("param1", "param2", "param3", "param4", "z")
+                 if f in fields and not _close(getattr(u, f), getattr(expect, f))]
+        if lossy:
+            notes.append(f"{kind} seq {u.seq}: {firmware} stores " + ", ".join(lossy))
     return out

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import logging
 import threading
+from dataclasses import replace
 from typing import Any
 
 import zenoh
 from pydantic import ValidationError
 
-from planners.mission_items import ExportError, ExportSettings, build_export
+from planners.mission_items import ExportError, ExportSettings, MissionExport, build_export
 from schemas import ErrorReply, MissionRecord
 from services.bus import keys
 from services.bus.codec import JSON, encode
@@ -25,9 +26,10 @@ from services.export.mavsdk_upload import (
     DEFAULT_CONNECT_TIMEOUT_S,
     Progress,
     UploadError,
+    probe,
     upload,
 )
-from services.export.report import ExportSummary
+from services.export.report import ExportSummary, TakeoffSummary
 from services.export.source import Source, from_record
 
 log = logging.getLogger("skytether.exporter")
@@ -47,10 +49,12 @@ def export_source(
     firmware: qgc_file.Firmware = "px4",
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     progress: Progress | None = None,
+    system_id: int | None = None,
 ) -> ExportSummary:
     """Build the mission, write the files asked for, upload when a URL is given.
 
-    Raises ExportError (bad input) or UploadError (the autopilot side)."""
+    Raises ExportError (bad input) or UploadError (the autopilot side); an UploadError carries
+    the whole summary in ``summary`` (its ``mavsdk`` the report with ``error``)."""
     export = build_export(source.request, source.trajectory, settings)
     simp = export.simplification
     summary = ExportSummary(
@@ -62,6 +66,12 @@ def export_source(
         ceiling_m=settings.ceiling_m, cruise_speed_m_s=export.cruise_speed_m_s,
         turn_radius_m=export.turn_radius_m,
         loiter_radius_m=None if export.loiter is None else export.loiter.radius_m,
+        loiter_flown_radius_m=None if export.loiter is None else export.loiter.flown_radius_m,
+        loiter_clockwise=None if export.loiter is None else export.loiter.clockwise,
+        loiter_target_pass_m=None if export.loiter is None else export.loiter.target_pass_m,
+        start=settings.start, end=settings.end, nav_firmware=export.nav.firmware,
+        takeoff=None if export.takeoff is None else takeoff_summary(export),
+        first_waypoint=export.first_waypoint, last_waypoint=export.last_waypoint,
         geofence_circles=len(export.fence_circles),
         warnings=[*source.notes, *export.warnings],
     )
@@ -75,9 +85,26 @@ def export_source(
         summary.plot = str(_write(lambda: plot_export(source.request, source.trajectory, export,
                                                       plot), "--plot", plot))
     if mavsdk_url is not None:
-        summary.mavsdk = upload(export, mavsdk_url, connect_timeout_s=connect_timeout_s,
-                                progress=progress)
+        try:
+            summary.mavsdk = upload(export, mavsdk_url, connect_timeout_s=connect_timeout_s,
+                                    progress=progress, system_id=system_id)
+        except UploadError as exc:
+            summary.mavsdk = exc.report
+            exc.summary = summary
+            raise
     return summary
+
+
+def takeoff_summary(export: MissionExport) -> TakeoffSummary:
+    to = export.takeoff
+    assert to is not None
+    c = to.climb
+    return TakeoffSummary(
+        launch_lat_deg=to.launch_lat_deg, launch_lon_deg=to.launch_lon_deg,
+        heading_deg=c.heading_deg, altitude_m=to.altitude_m, pitch_deg=to.pitch_deg,
+        climb_centre_xy_m=c.centre_xy, climb_radius_m=to.circle.radius_m,
+        climb_flown_radius_m=c.flown_radius_m, climb_clockwise=c.clockwise,
+        join_xy_m=c.join_xy, join_waypoint=c.join_leg + 1, skipped_m=c.skipped_m)
 
 
 def _write(write: Any, option: str, path: str) -> Any:
@@ -123,7 +150,13 @@ def handle_export(
                                message=f"mission {mission_id!r}: {found.message}")
         return found
     try:
-        return export_source(from_record(found), settings, mavsdk_url=autopilot_url,
+        source = from_record(found)
+        probed = probe(autopilot_url, connect_timeout_s=connect_timeout_s)
+        if probed.autopilot == "ardupilot":
+            settings = replace(settings, firmware="ardupilot")
+        elif probed.autopilot == "px4":
+            settings = replace(settings, firmware="px4")
+        return export_source(source, settings, mavsdk_url=autopilot_url,
                              connect_timeout_s=connect_timeout_s)
     except ExportError as exc:
         return ErrorReply(code="export_failed", mission_id=mission_id, field=exc.field,
