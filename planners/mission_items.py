@@ -205,6 +205,8 @@ class MissionExport:
     simplification: Simplified
     turns: TurnCheck
     warnings: tuple[str, ...]
+    notes: tuple[str, ...]
+    """What the mission does beyond the plan (takeoff and climb, or an airborne start)."""
     nav: NavModel
 
     @property
@@ -400,6 +402,7 @@ def build_export(
     for (x, y), r in zip(simp.points, radii, strict=True):
         lat, lon, _ = geo.enu_to_wgs84(x, y, origin)
         waypoints.append(ExportWaypoint(x, y, lat, lon, r))
+    notes: list[str] = []
     nav = NAV_MODELS[settings.firmware]
     alt_amsl = origin.alt_m + altitude
     v = request.vehicle.airspeed_m_s
@@ -412,16 +415,16 @@ def build_export(
         takeoff = _takeoff(request, simp, settings, radius_cmd, flown, nav.margin_m, origin,
                            altitude)
         c = takeoff.climb
-        warnings.append(
+        notes.append(
             f"takeoff on heading {c.heading_deg:g}° (counter-clockwise from East) to "
             f"{settings.takeoff_altitude_m:g} m, climb to {altitude:g} m on a {radius_cmd:g} m "
             f"circle ({flown:.1f} m flown), join the planned path {c.skipped_m:.0f} m after its "
             f"start, before waypoint {c.join_leg + 1}")
     else:
-        warnings.append("airborne start: the mission begins at the first planned waypoint; "
+        notes.append("airborne start: the mission begins at the first planned waypoint; "
                         f"the vehicle must already fly at {altitude:g} m above home near it")
     if settings.end == "rtl":
-        warnings.append("end rtl: after the target the autopilot returns to launch and circles "
+        notes.append("end rtl: after the target the autopilot returns to launch and circles "
                         "home at its own radius (ArduPlane RTL_RADIUS or WP_LOITER_RAD, PX4 "
                         "RTL_LOITER_RAD): that circle is not checked against the fence")
     home = (origin.lat_deg, origin.lon_deg, origin.alt_m)
@@ -450,6 +453,7 @@ def build_export(
         simplification=simp,
         turns=turns,
         warnings=tuple(warnings),
+        notes=tuple(notes),
         nav=nav,
     )
 

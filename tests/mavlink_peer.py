@@ -224,6 +224,7 @@ class MavlinkPeer:
         drop_on: tuple[str, ...] = ("up", "down"),
         system_id: int = 1,
         heartbeat_period_s: float = 0.2,
+        ground_station: bool = False,
     ) -> None:
         self.autopilot = autopilot
         self.home = home
@@ -235,8 +236,11 @@ class MavlinkPeer:
         self.alter = alter or {}
         self.drop_on = drop_on
         self.heartbeat_period_s = heartbeat_period_s
+        self.ground_station = ground_station
+        """Send a ground station's heartbeat (MAV_TYPE_GCS, no autopilot) instead."""
         self.conn = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{port}", source_system=system_id, source_component=1,
+            f"udpout:127.0.0.1:{port}", source_system=system_id,
+            source_component=mav.MAV_COMP_ID_MISSIONPLANNER if ground_station else 1,
             dialect="common",
         )
         self.stored: dict[int, list[dict[str, Any]]] = {0: [], 1: [], 2: []}
@@ -287,6 +291,10 @@ class MavlinkPeer:
             self.events.append((what, mission_type, n))
 
     def _heartbeat(self) -> None:
+        if self.ground_station:
+            self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                         mav.MAV_STATE_ACTIVE)
+            return
         ap = mav.MAV_AUTOPILOT_PX4 if self.autopilot == "px4" else mav.MAV_AUTOPILOT_ARDUPILOTMEGA
         self.conn.mav.heartbeat_send(mav.MAV_TYPE_FIXED_WING, ap,
                                      mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,

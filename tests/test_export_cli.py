@@ -37,10 +37,12 @@ def write(tmp: Path, name: str, text: str) -> str:
 
 
 def one_error_line(err: str) -> str:
+    """The one error line; any other line is a ``warning:`` about the mission."""
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, lines
-    assert lines[0].startswith("error: ")
-    return lines[0]
+    errors = [ln for ln in lines if not ln.startswith("warning: ")]
+    assert len(errors) == 1, lines
+    assert errors[0].startswith("error: ")
+    return errors[0]
 
 
 def test_record_to_files_with_json(tmp_path: Path, path: np.ndarray,
@@ -58,9 +60,12 @@ def test_record_to_files_with_json(tmp_path: Path, path: np.ndarray,
     assert "warning: mission altitude 243.84 m above home exceeds the ceiling 120 m" in err
     doc = json.loads(qgc.read_text())
     wps = [i for i in doc["mission"]["items"] if i["command"] == 16]
-    assert len(wps) == summary["waypoints"]
+    assert len(wps) == summary["mission_waypoints"]
+    assert summary["mission_waypoints"] <= summary["waypoints"]
+    assert summary["start"] == "ground" and summary["takeoff"]["join_waypoint"] >= 1
+    assert any(n.startswith("takeoff on heading 45°") for n in summary["notes"])
     items = parse_wpl(wpl.read_text())
-    assert sum(i.command == 16 for i in items) == summary["waypoints"] + 1  # + home
+    assert sum(i.command == 16 for i in items) == summary["mission_waypoints"] + 1  # + home
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     assert summary["plot"] == str(png)
 
@@ -72,9 +77,11 @@ def test_plan_with_request_human_output(tmp_path: Path, path: np.ndarray,
                                                 "plan": plan(path).model_dump(mode="json")}))
     assert main(["export", src, "--strict", "--tolerance", "2"]) == 0
     out, err = capsys.readouterr()
-    assert err == ""
+    assert all(ln.startswith("warning: ") and "loiter" in ln for ln in err.splitlines())
     assert "waypoints from 1200 trajectory points (plan)" in out
     assert "(tolerance 2 m)" in out
+    assert "ground start: takeoff to 30 m at 15° pitch" in out
+    assert "loiter 95 m clockwise (104.5 m flown), loiter at the end" in out
 
 
 def test_strict_refuses_the_papers_altitude(tmp_path: Path, path: np.ndarray,

@@ -21,7 +21,7 @@ from test_export_support import (
     s_curve,
 )
 
-from planners.mission_items import ExportSettings, MissionExport, build_export
+from planners.mission_items import ExportError, ExportSettings, MissionExport, build_export
 from schemas import NoFlyZone
 from services.export.qgc import plan_document, write_plan
 from services.export.wpl import parse_wpl, wpl_text, write_wpl
@@ -39,9 +39,15 @@ def test_plan_document_has_the_fields_qgc_reads(export: MissionExport) -> None:
     m = doc["mission"]
     assert m["version"] == 2 and m["firmwareType"] == 12 and m["vehicleType"] == 1
     assert m["cruiseSpeed"] == pytest.approx(23.15)
-    assert m["plannedHomePosition"] == [39.7508, 30.4819, 800.0]
+    # ground start: home is the launch point (the start pose), at the map origin's altitude
+    assert m["plannedHomePosition"] == [export.home[0], export.home[1], 800.0]
+    assert export.takeoff is not None
+    assert export.home[:2] == (export.takeoff.launch_lat_deg, export.takeoff.launch_lon_deg)
+    cmds = [i["command"] for i in m["items"]]
+    assert cmds[:3] == [22, 178, 31]  # NAV_TAKEOFF, DO_CHANGE_SPEED, NAV_LOITER_TO_ALT
     wps = [i for i in m["items"] if i["command"] == 16]
-    assert len(wps) == export.simplification.count
+    exit_wp = int(export.loiter is not None and export.loiter.exit_xy is not None)
+    assert len(wps) == export.last_waypoint - export.first_waypoint + 1 + exit_wp
     assert all(i["type"] == "SimpleItem" and i["frame"] == 3 for i in wps)
     assert all(i["params"][6] == pytest.approx(243.84) for i in wps)
     assert [i["doJumpId"] for i in m["items"]] == list(range(1, len(m["items"]) + 1))
@@ -129,11 +135,12 @@ def px4_importer() -> Any:
 @settings(max_examples=25, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(amplitude=st.floats(-200, 200), n_zones=st.integers(0, 12), seed=st.integers(0, 2**16),
-       altitude=st.floats(20, 400), tolerance=st.floats(0.5, 30), loiter=st.booleans())
+       altitude=st.floats(20, 400), tolerance=st.floats(0.5, 30), loiter=st.booleans(),
+       start=st.sampled_from(["ground", "airborne"]), end=st.sampled_from(["loiter", "rtl"]))
 def test_every_plan_imports_with_the_same_items(px4_importer: Any, tmp_path_factory: Any,
                                                amplitude: float, n_zones: int, seed: int,
                                                altitude: float, tolerance: float,
-                                               loiter: bool) -> None:
+                                               loiter: bool, start: Any, end: Any) -> None:
     path = s_curve(amplitude_m=amplitude, step_m=5.0)
     rng = np.random.default_rng(seed)
     zones = []
@@ -143,8 +150,14 @@ def test_every_plan_imports_with_the_same_items(px4_importer: Any, tmp_path_fact
         if float(np.min(np.hypot(*(path - c).T))) > r + 10 and \
                 np.hypot(*(c - path[0])) > r + 10 and np.hypot(*(c - path[-1])) > r + 10:
             zones.append(NoFlyZone(id=f"z{k}", x_m=float(c[0]), y_m=float(c[1]), radius_m=r))
-    ex = build_export(request(zones, altitude_m=altitude), [tuple(p) for p in path],
-                      ExportSettings(tolerance_m=tolerance, loiter=loiter, ceiling_m=500.0))
+    try:
+        ex = build_export(request(zones, altitude_m=altitude), [tuple(p) for p in path],
+                          ExportSettings(tolerance_m=tolerance, loiter=loiter, ceiling_m=500.0,
+                                         start=start, end=end,
+                                         takeoff_altitude_m=min(30.0, altitude)))
+    except ExportError as exc:  # no room for the climb circle: refused, with the reason
+        assert start == "ground" and exc.field == "start" and "--start airborne" in str(exc)
+        return
     file = write_plan(ex, tmp_path_factory.mktemp("plans") / "m.plan")
 
     async def body(plugin: Any) -> Any:

@@ -25,7 +25,6 @@ from planners.mission_items import (
     build_export,
 )
 
-
 AIRBORNE = ExportSettings(start="airborne")
 """The planned waypoints from the first one on, as the tests of the mapping need them."""
 

@@ -99,8 +99,13 @@ class ExportSummary(BaseModel):
     takeoff: TakeoffSummary | None = None
     first_waypoint: int = 0
     last_waypoint: int = 0
+    mission_waypoints: int = 0
+    """NAV_WAYPOINT items in the mission (the planned ones flown, plus a point where the path
+    is left for the loiter)."""
     geofence_circles: int
     warnings: list[str] = Field(default_factory=list)
+    notes: list[str] = Field(default_factory=list)
+    """What the mission adds to the plan: takeoff and climb, or an airborne start; the end."""
     qgc: str | None = None
     wpl: str | None = None
     plot: str | None = None

@@ -16,7 +16,13 @@ from typing import Any
 import zenoh
 from pydantic import ValidationError
 
-from planners.mission_items import ExportError, ExportSettings, MissionExport, build_export
+from planners.mission_items import (
+    MAV_CMD_NAV_WAYPOINT,
+    ExportError,
+    ExportSettings,
+    MissionExport,
+    build_export,
+)
 from schemas import ErrorReply, MissionRecord
 from services.bus import keys
 from services.bus.codec import JSON, encode
@@ -72,8 +78,10 @@ def export_source(
         start=settings.start, end=settings.end, nav_firmware=export.nav.firmware,
         takeoff=None if export.takeoff is None else takeoff_summary(export),
         first_waypoint=export.first_waypoint, last_waypoint=export.last_waypoint,
+        mission_waypoints=sum(i.command == MAV_CMD_NAV_WAYPOINT
+                              for i in export.mission_items()),
         geofence_circles=len(export.fence_circles),
-        warnings=[*source.notes, *export.warnings],
+        warnings=[*source.notes, *export.warnings], notes=list(export.notes),
     )
     if qgc is not None:
         summary.qgc = str(_write(lambda: qgc_file.write_plan(export, qgc, firmware), "--qgc", qgc))
