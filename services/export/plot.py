@@ -17,9 +17,12 @@ from services.plots import map_axes
 
 
 def plot_export(request: MissionRequest, trajectory: Sequence[tuple[float, float]],
-                export: MissionExport, path: str | Path) -> Path:
-    """The map (paper Figure 1 style), the inflated zones as fence circles, the trajectory and
-    the waypoint legs with their acceptance radii."""
+                export: MissionExport, path: str | Path,
+                track: tuple[Sequence[float], Sequence[float]] | None = None,
+                title: str | None = None) -> Path:
+    """The map (paper Figure 1 style), the inflated zones as fence circles, the trajectory, the
+    waypoint legs with their acceptance radii, the takeoff and climb circle, the loiter as
+    commanded and as flown, and optionally a flown ``track`` (x, y)."""
     fig, ax = plt.subplots(figsize=(8, 8), dpi=120)
     map_axes(request.map, ax, start=request.start, target=request.target)
     b = request.map.bounds
@@ -42,14 +45,28 @@ def plot_export(request: MissionRequest, trajectory: Sequence[tuple[float, float
                             lw=0.5, alpha=0.6))
     if export.loiter is not None:
         lo = export.loiter
-        ax.add_patch(Circle((lo.x_m, lo.y_m), lo.radius_m, fill=False, color="k", lw=1.0,
-                            ls="-.", label=f"loiter, r = {lo.radius_m:g} m"))
+        ax.add_patch(Circle((lo.x_m, lo.y_m), lo.radius_m, fill=False, color="k", lw=0.8,
+                            ls=":", label=f"loiter commanded, r = {lo.radius_m:g} m"))
+        ax.add_patch(Circle((lo.x_m, lo.y_m), lo.flown_radius_m, fill=False, color="k", lw=1.0,
+                            ls="-.", label=f"loiter flown ({export.nav.firmware}), "
+                                           f"r = {lo.flown_radius_m:.1f} m"))
+    if export.takeoff is not None:
+        to = export.takeoff
+        (lx, ly), (tx, ty) = to.climb.launch_xy, to.climb.takeoff_xy
+        ax.plot([lx, tx], [ly, ty], color="#2ca02c", lw=2.0,
+                label=f"takeoff to {to.altitude_m:g} m")
+        ax.add_patch(Circle(to.climb.centre_xy, to.climb.flown_radius_m, fill=False,
+                            color="#2ca02c", lw=1.0, ls="-.",
+                            label=f"climb circle flown, r = {to.climb.flown_radius_m:.1f} m"))
+        ax.plot(*to.climb.join_xy, "^", color="#2ca02c", ms=7, label="joins the plan")
+    if track is not None:
+        ax.plot(track[0], track[1], color="#9467bd", lw=1.0, label="flown track")
     ax.set_aspect("equal")
     ax.set_xlim(b.x_min_m - 20, b.x_max_m + 20)
     ax.set_ylim(b.y_min_m - 20, b.y_max_m + 20)
     ax.set_xlabel("x (East) [m]")
     ax.set_ylabel("y (North) [m]")
-    ax.set_title(f"{export.mission_id}: export at {export.altitude_m:g} m above home")
+    ax.set_title(title or f"{export.mission_id}: export at {export.altitude_m:g} m above home")
     ax.legend(loc="lower right", fontsize=8)
     out = Path(path)
     fig.savefig(out, bbox_inches="tight")
