@@ -15,7 +15,7 @@ Not part of ``make test``: the simulator is built from ArduPilot's public source
 hour here). Usage::
 
     python benchmarks/sitl_check.py --arduplane /work/sitl/ardupilot/build/sitl/bin/arduplane \\
-        [--speedup 4] [--missions default,s3-120,s11,s21-100] [--out DIR] [--json]
+        [--speedup 4] [--missions default,s3-120,s13,s21-100,s11] [--out DIR] [--json]
 
 Prints a table (stderr) and, with --json, one JSON document (stdout).
 """
@@ -45,7 +45,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planners import geo  # noqa: E402
-from planners.mission_items import ExportSettings, MissionExport, RawItem, build_export  # noqa: E402
+from planners.mission_items import (  # noqa: E402
+    ExportError,
+    ExportSettings,
+    MissionExport,
+    RawItem,
+    build_export,
+)
 from planners.scenarios import default_mission  # noqa: E402
 from planners.simplify import point_segment_distance  # noqa: E402
 from schemas import MissionRequest  # noqa: E402
@@ -58,9 +64,11 @@ MISSIONS = {
     # name: (seed, altitude above home or None for the request's 243.84 m)
     "default": (7, None),
     "s3-120": (3, 120.0),
-    "s11": (11, None),
+    "s13": (13, None),
     "s21-100": (21, 100.0),
 }
+REFUSED = {"s11": (11, None)}
+"""Maps where no climb circle fits: the export must refuse (exit 1) with the reason."""
 
 
 @dataclass
@@ -77,7 +85,7 @@ class Flight:
 
 
 def request_for(name: str) -> MissionRequest:
-    seed, altitude = MISSIONS[name]
+    seed, altitude = {**MISSIONS, **REFUSED}[name]
     req = default_mission(seed, mission_id=name)
     if altitude is not None:
         req = req.model_copy(update={"altitude_m": altitude})
@@ -342,7 +350,11 @@ def run_mission(name: str, args: argparse.Namespace, out: Path, port_base: int) 
     req_file.write_text(req.model_dump_json(indent=2), encoding="utf-8")
     source = from_request(req)  # the same deterministic offline flight the CLI flies
     planned = np.asarray(source.trajectory, dtype=float)
-    ex = build_export(req, source.trajectory, ExportSettings(firmware="ardupilot"))
+    try:
+        ex: MissionExport | None = build_export(req, source.trajectory,
+                                                ExportSettings(firmware="ardupilot"))
+    except ExportError:
+        ex = None  # the CLI must refuse it too
     lat, lon, _ = geo.enu_to_wgs84(req.start.x_m, req.start.y_m, origin)
     compass = (90.0 - req.start.heading_deg) % 360.0
     home = f"{lat:.7f},{lon:.7f},{origin.alt_m:g},{compass:g}"
@@ -365,8 +377,9 @@ def run_mission(name: str, args: argparse.Namespace, out: Path, port_base: int) 
                                   "export_s": round(export_s, 1),
                                   "verified": bool(summary.get("mavsdk", {}).get("verified")),
                                   "export_error": summary.get("mavsdk", {}).get("error")}
-        if cli.returncode != 0:
+        if cli.returncode != 0 or ex is None:
             result["stderr"] = cli.stderr.strip().splitlines()[-1:]
+            result["refused_as_expected"] = ex is None and cli.returncode == 1
             return result
         conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port_base + 2}",
                                           source_system=254, dialect="ardupilotmega")
@@ -437,8 +450,9 @@ def main() -> int:
     out = args.out or Path(tempfile.mkdtemp(prefix="sitl_check_"))
     results = []
     for name in args.missions.split(","):
-        if name not in MISSIONS:
-            p.error(f"--missions: unknown {name!r} (known: {', '.join(MISSIONS)})")
+        if name not in MISSIONS and name not in REFUSED:
+            p.error(f"--missions: unknown {name!r} (known: "
+                    f"{', '.join([*MISSIONS, *REFUSED])})")
         print(f"{name}: flying ...", file=sys.stderr)
         r = run_mission(name, args, out, args.port_base)
         results.append(r)

@@ -9,9 +9,12 @@ is the tangent point Q on the planned leg, flying along that leg. Q is the earli
 the planned path (5 m steps) whose circle fits:
 
 - the disc of the *flown* radius (planners/autopilot_nav.py) plus the margin lies inside the
-  map bounds (the inclusion fence, eq. 49) and clear of every inflated zone (eq. 50);
-- the climb-out (launch → takeoff point, straight on the launch heading) and the leg from the
-  takeoff point to the circle's centre keep eq. (50) and stay inside the bounds.
+  map bounds (the inclusion fence, eq. 49), and the ring the aircraft flies,
+  [min(commanded, flown) − margin, flown + margin], is clear of every inflated zone (eq. 50);
+- the climb-out (launch → takeoff point, straight on the launch heading) keeps eq. (50) with the
+  margin, and so does the way onto the circle: the segment from the takeoff point, along the
+  line through the centre, to the ring's inner edge (outside the circle the aircraft flies
+  towards it, inside it spirals out).
 
 The planned path before Q is not flown (``skipped_m``): the start of a plan is 50 m from two
 edges of the default map, where no circle of ~100 m fits; the summary says how much is skipped.
@@ -70,7 +73,7 @@ def _inside(p: np.ndarray, b: Bounds, margin: float) -> bool:
 def plan_climb(points: Sequence[tuple[float, float]], launch_xy: tuple[float, float],
                heading_deg: float, bounds: Bounds, zones: Sequence[NoFlyZone],
                inflate_m: float, flown_radius_m: float, margin_m: float,
-               climb_out_m: float) -> Climb | str:
+               climb_out_m: float, commanded_radius_m: float | None = None) -> Climb | str:
     """The earliest feasible climb circle tangent to the path ``points``, or the reason none
     fits."""
     pts = np.asarray(points, dtype=np.float64)
@@ -87,6 +90,7 @@ def plan_climb(points: Sequence[tuple[float, float]], launch_xy: tuple[float, fl
         zone = zones[int(np.argmin(climb_out_clear))].id
         return f"the climb-out from the launch point passes within {margin_m:g} m of zone {zone!r}"
     disc = flown_radius_m + margin_m
+    inner = max(0.0, min(commanded_radius_m or flown_radius_m, flown_radius_m) - margin_m)
     travelled = 0.0
     for k in range(len(pts) - 1):
         a, b = pts[k], pts[k + 1]
@@ -101,11 +105,16 @@ def plan_climb(points: Sequence[tuple[float, float]], launch_xy: tuple[float, fl
                 c = q + flown_radius_m * normal
                 if not _inside(c, bounds, disc):
                     continue
-                if len(radii) and float(np.min(np.hypot(*(centres - c).T) - radii)) < disc:
-                    continue
-                approach = leg_clearance(takeoff, c, centres, radii)
-                if len(approach) and float(np.min(approach)) < margin_m:
-                    continue
+                if len(radii):
+                    d = np.hypot(*(centres - c).T)
+                    if np.any((d + radii >= inner) & (d - radii <= disc)):
+                        continue  # a zone meets the ring
+                    to_c = takeoff - c
+                    dist = float(np.linalg.norm(to_c))
+                    edge = c + (to_c / dist * inner if dist > 0 else 0.0)
+                    approach = leg_clearance(takeoff, edge, centres, radii)
+                    if float(np.min(approach)) < margin_m:
+                        continue
                 return Climb(launch_xy=(float(launch[0]), float(launch[1])),
                              heading_deg=heading_deg,
                              takeoff_xy=(float(takeoff[0]), float(takeoff[1])),

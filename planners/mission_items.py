@@ -469,7 +469,8 @@ def _takeoff(request: MissionRequest, simp: Simplified, settings: ExportSettings
     s = request.start
     climb = plan_climb(simp.points, (s.x_m, s.y_m), s.heading_deg, request.map.bounds,
                        request.map.no_fly_zones, request.vehicle.safety_radius_m, flown, margin,
-                       settings.takeoff_model.climb_out_m(settings.takeoff_altitude_m))
+                       settings.takeoff_model.climb_out_m(settings.takeoff_altitude_m),
+                       radius_cmd)
     if isinstance(climb, str):
         raise ExportError("start", climb + " (a vehicle already in the air: --start airborne)")
     launch = geo.enu_to_wgs84(s.x_m, s.y_m, origin)

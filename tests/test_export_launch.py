@@ -57,6 +57,17 @@ def check_climb(ex: MissionExport) -> None:
 ex_bounds: dict[str, Bounds] = {}
 
 
+def ring_clear(ex: MissionExport, zones: list[NoFlyZone]) -> None:
+    """No inflated zone meets the ring the aircraft flies while it climbs."""
+    assert ex.takeoff is not None
+    c, m = ex.takeoff.climb, ex.nav.margin_m
+    inner = min(ex.takeoff.circle.radius_m, c.flown_radius_m) - m
+    for z in zones:
+        d = math.hypot(z.x_m - c.centre_xy[0], z.y_m - c.centre_xy[1])
+        rz = z.radius_m + 5.0
+        assert d + rz < inner or d - rz > c.flown_radius_m + m
+
+
 def test_ground_start_items(path: np.ndarray) -> None:
     req = request(default_zones(path), altitude_m=100.0)
     ex_bounds[req.mission_id] = req.map.bounds
@@ -76,10 +87,7 @@ def test_ground_start_items(path: np.ndarray) -> None:
                                                            abs=1e-7)
     assert items[-1].command == MAV_CMD_NAV_LOITER_UNLIM
     check_climb(ex)
-    for z in req.map.no_fly_zones:  # the whole climb disc is clear of the inflated zones
-        cx, cy = ex.takeoff.climb.centre_xy
-        assert math.hypot(z.x_m - cx, z.y_m - cy) - z.radius_m - 5.0 >= \
-            ex.takeoff.climb.flown_radius_m + ex.nav.margin_m - 1e-9
+    ring_clear(ex, req.map.no_fly_zones)
 
 
 def test_airborne_start_and_rtl_end(path: np.ndarray) -> None:
@@ -143,10 +151,7 @@ def test_climb_circle_is_always_safe_or_refused(path: np.ndarray, seed: int, n: 
         return
     check_climb(ex)
     assert ex.takeoff is not None
-    cx, cy = ex.takeoff.climb.centre_xy
-    for z in zones:
-        assert math.hypot(z.x_m - cx, z.y_m - cy) - z.radius_m - 5.0 >= \
-            ex.takeoff.climb.flown_radius_m + ex.nav.margin_m - 1e-9
+    ring_clear(ex, zones)
     lo = ex.loiter
     if lo is not None:  # the target loiter holds for the flown radius too
         assert req.map.bounds.contains(lo.x_m, lo.y_m,
