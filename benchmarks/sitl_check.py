@@ -281,7 +281,9 @@ def analyse(name: str, req: MissionRequest, ex: MissionExport, items: list[RawIt
         tail = r[len(r) // 2:]  # settled: the second half
         result[label] = {
             "commanded_m": circle.radius_m, "model_flown_m": round(circle.flown_radius_m, 1),
-            "flown_mean_m": round(float(tail.mean()), 1), "flown_max_m": round(float(r.max()), 1),
+            "flown_mean_m": round(float(tail.mean()), 1),
+            "flown_min_m": round(float(tail.min()), 1),
+            "flown_max_m": round(float(tail.max()), 1),
             "max_outside_fence_m": round(float(outside_box(x[sel], y[sel], b).max()), 1),
             "inside_fence": bool(outside_box(x[sel], y[sel], b).max() <= 0.0)}
     if ex.takeoff is not None:
@@ -348,11 +350,12 @@ def run_mission(name: str, args: argparse.Namespace, out: Path, port_base: int) 
     workdir.mkdir(parents=True, exist_ok=True)
     req_file = workdir / "request.json"
     req_file.write_text(req.model_dump_json(indent=2), encoding="utf-8")
-    source = from_request(req)  # the same deterministic offline flight the CLI flies
+    settings = ExportSettings(firmware="ardupilot")
+    # the same deterministic offline flight the CLI flies (with the tracking margin)
+    source = from_request(req, tracking_margin_m=settings.tracking_margin())
     planned = np.asarray(source.trajectory, dtype=float)
     try:
-        ex: MissionExport | None = build_export(req, source.trajectory,
-                                                ExportSettings(firmware="ardupilot"))
+        ex: MissionExport | None = build_export(req, source.trajectory, settings)
     except ExportError:
         ex = None  # the CLI must refuse it too
     lat, lon, _ = geo.enu_to_wgs84(req.start.x_m, req.start.y_m, origin)

@@ -183,6 +183,14 @@ class ExportSettings:
     firmware: Firmware = "px4"
     """Whose navigation the circles are sized for (planners/autopilot_nav.py)."""
     takeoff_model: TakeoffModel = TakeoffModel()  # noqa: RUF009 (frozen: shared safely)
+    tracking_margin_m: float | None = None
+    """Clearance the legs keep from the inflated zones for the autopilot's tracking error;
+    None: the firmware's figure (planners/autopilot_nav.py)."""
+
+    def tracking_margin(self) -> float:
+        if self.tracking_margin_m is not None:
+            return self.tracking_margin_m
+        return NAV_MODELS[self.firmware].tracking_margin_m
 
 
 @dataclass(frozen=True)
@@ -384,13 +392,20 @@ def build_export(
         warnings.append(msg)
     zones = request.map.no_fly_zones
     inflate = request.vehicle.safety_radius_m
-    simp = simplify_path(trajectory_xy, settings.tolerance_m, zones, inflate)
+    track = settings.tracking_margin()
+    # Legs keep the tracking margin from the inflated zones wherever the trajectory does.
+    simp = simplify_path(trajectory_xy, settings.tolerance_m, zones, inflate, margin_m=track)
     if simp.min_clearance_m is not None and simp.min_clearance_m < 0.0:
         msg = (f"the trajectory itself enters an inflated no-fly zone by "
                f"{-simp.min_clearance_m:.3f} m")
         if settings.strict:
             raise ExportError("plan.horizon", msg + " (refused with --strict)")
         warnings.append(msg)
+    elif simp.min_clearance_m is not None and simp.min_clearance_m < track:
+        warnings.append(f"the trajectory passes {simp.min_clearance_m:.1f} m from an inflated "
+                        f"no-fly zone, less than the {track:g} m the autopilot's track may stray "
+                        f"from its legs: plan with vehicle.safety_radius_m ≥ {inflate + track:g} "
+                        "m (a bare request is planned so)")
     R = request.vehicle.turn_radius_m
     turns = turn_check(simp.points, R, zones, inflate)
     if turns.min_clearance_m is not None and turns.min_clearance_m < 0.0:

@@ -4,7 +4,10 @@ A Ramer–Douglas–Peucker split with one more reason to split: a leg is accept
 
 1. every dense point it replaces lies within ``tolerance_m`` of it (distance to the segment), and
 2. the straight leg keeps the inflated no-fly clearance of paper eq. (50):
-   dist(leg, zone centre) − (r_area + r_UAV) ≥ 0 for every zone.
+   dist(leg, zone centre) − (r_area + r_UAV) ≥ 0 for every zone, and, with ``margin_m`` > 0,
+   ≥ min(margin_m, the smallest clearance of the dense points it replaces) for each zone: the
+   legs keep an autopilot's tracking margin wherever the trajectory does, and never come closer
+   to a zone than the trajectory itself.
 
 Distance to a segment is convex along a straight line, so bounding the deviation at the dense
 vertices bounds it along the whole dense polyline. A leg failing (2) is split at the dense point
@@ -71,6 +74,7 @@ def simplify_path(
     tolerance_m: float = DEFAULT_TOLERANCE_M,
     zones: Sequence[NoFlyZone] = (),
     inflate_m: float = 0.0,
+    margin_m: float = 0.0,
 ) -> Simplified:
     """Simplify the dense path ``xy`` (n×2, metres, n ≥ 1); see the module docstring."""
     if not tolerance_m >= 0.0:
@@ -101,9 +105,15 @@ def simplify_path(
             if dev > tolerance_m:
                 split = i + 1 + k
         clear = leg_clearance(a, b, centres, radii)
-        inside = len(clear) > 0 and float(np.min(clear)) < -CLEARANCE_SLACK_M
+        need = np.zeros(len(radii))
+        if margin_m > 0.0 and len(radii):
+            dense = np.hypot(pts[i:j + 1, None, 0] - centres[None, :, 0],
+                             pts[i:j + 1, None, 1] - centres[None, :, 1]) - radii[None, :]
+            need = np.maximum(0.0, np.minimum(margin_m, dense.min(axis=0)))
+        short = clear - need
+        inside = len(clear) > 0 and float(np.min(short)) < -CLEARANCE_SLACK_M
         if split is None and inside and j - i >= 2:
-            zone = int(np.argmin(clear))
+            zone = int(np.argmin(short))
             split = i + 1 + int(np.argmin(np.hypot(*(pts[i + 1:j] - centres[zone]).T)))
         if split is not None:
             keep.add(split)

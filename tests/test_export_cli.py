@@ -77,7 +77,10 @@ def test_plan_with_request_human_output(tmp_path: Path, path: np.ndarray,
                                                 "plan": plan(path).model_dump(mode="json")}))
     assert main(["export", src, "--strict", "--tolerance", "2"]) == 0
     out, err = capsys.readouterr()
-    assert all(ln.startswith("warning: ") and "loiter" in ln for ln in err.splitlines())
+    # the zones hug the bends (1 m clearance): less than ArduPlane's or PX4's tracking margin
+    assert all(ln.startswith("warning: ") and ("loiter" in ln or "tracking" not in ln)
+               for ln in err.splitlines())
+    assert "less than the 15 m the autopilot's track may stray from its legs" in err
     assert "waypoints from 1200 trajectory points (plan)" in out
     assert "(tolerance 2 m)" in out
     assert "ground start: takeoff to 30 m at 15° pitch" in out

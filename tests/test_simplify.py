@@ -141,3 +141,33 @@ def test_properties(case: tuple[np.ndarray, list[NoFlyZone], float, float]) -> N
         assert s.min_clearance_m == pytest.approx(min(clear), abs=1e-9)
     else:
         assert s.min_clearance_m is None
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), n=st.integers(1, 10), margin=st.floats(1.0, 30.0),
+       amplitude=st.floats(-200, 200))
+def test_legs_keep_the_tracking_margin_where_the_trajectory_does(seed: int, n: int,
+                                                                 margin: float,
+                                                                 amplitude: float) -> None:
+    """With ``margin_m``, a leg keeps min(margin, the clearance of the dense points it replaces)
+    from every inflated zone: never closer to a zone than the trajectory, and the margin where
+    the trajectory has it (legs between two consecutive dense points are the trajectory)."""
+    path = s_curve(amplitude_m=amplitude, step_m=5.0)
+    rng = np.random.default_rng(seed)
+    zones = []
+    for k in range(n):
+        c = rng.uniform((0, -700), (1000, 300))
+        r = float(rng.uniform(5, 30))
+        if float(np.min(np.hypot(*(path - c).T))) > r + 1.0:
+            zones.append(NoFlyZone(id=f"z{k}", x_m=float(c[0]), y_m=float(c[1]), radius_m=r))
+    simp = simplify_path(path, 5.0, zones, 5.0, margin_m=margin)
+    plain = simplify_path(path, 5.0, zones, 5.0)
+    assert simp.count >= plain.count and simp.max_deviation_m <= 5.0 + 1e-9
+    for i, j in itertools.pairwise(simp.indices):
+        if j - i < 2:
+            continue
+        for z in zones:
+            dense = min(math.hypot(px - z.x_m, py - z.y_m) for px, py in path[i:j + 1])
+            need = max(0.0, min(margin, dense - z.radius_m - 5.0))
+            leg = seg_dist((z.x_m, z.y_m), tuple(path[i]), tuple(path[j])) - z.radius_m - 5.0
+            assert leg >= need - 1e-6

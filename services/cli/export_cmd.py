@@ -59,6 +59,9 @@ def register(subparsers: Any) -> None:
                    help="NAV_TAKEOFF altitude above home (default 30 m)")
     p.add_argument("--takeoff-pitch", type=float, default=15.0, metavar="DEG",
                    help="NAV_TAKEOFF minimum pitch (default 15°)")
+    p.add_argument("--tracking-margin", type=float, default=None, metavar="M",
+                   help="clearance the legs keep from the inflated zones for the autopilot's "
+                        "tracking error (default: the firmware's, 15 m)")
     p.add_argument("--end", choices=("loiter", "rtl"), default="loiter",
                    help="loiter (default): loiter at the target until told otherwise; rtl: two "
                         "turns there, then return to launch")
@@ -125,6 +128,8 @@ def _check(args: argparse.Namespace) -> None:
         raise CliError(f"--altitude: must be > 0 m, got {args.altitude:g}")
     if not args.connect_timeout > 0:
         raise CliError(f"--connect-timeout: must be > 0 s, got {args.connect_timeout:g}")
+    if args.tracking_margin is not None and not args.tracking_margin >= 0:
+        raise CliError(f"--tracking-margin: must be ≥ 0 m, got {args.tracking_margin:g}")
     if not args.takeoff_altitude > 0:
         raise CliError(f"--takeoff-altitude: must be > 0 m, got {args.takeoff_altitude:g}")
     if not 0 <= args.takeoff_pitch <= 45:
@@ -164,12 +169,13 @@ def run(args: argparse.Namespace) -> int:
                               altitude_m=args.altitude, start=args.start,
                               takeoff_altitude_m=args.takeoff_altitude,
                               takeoff_pitch_deg=args.takeoff_pitch, end=args.end,
-                              firmware=firmware)
+                              firmware=firmware, tracking_margin_m=args.tracking_margin)
     bar = _Bar(enabled=args.mavsdk is not None and sys.stderr.isatty())
     planning = _PlanningBar()
     try:
         try:
-            source = load_source(read_json(args.source), planning)
+            source = load_source(read_json(args.source), planning,
+                                 tracking_margin_m=settings.tracking_margin())
         finally:
             planning.close()
         summary = export_source(source, settings, qgc=args.qgc, wpl=args.wpl, plot=args.plot,

@@ -99,6 +99,8 @@ class ExportSummary(BaseModel):
     takeoff: TakeoffSummary | None = None
     first_waypoint: int = 0
     last_waypoint: int = 0
+    tracking_margin_m: float = 0.0
+    """Clearance the legs were asked to keep from the inflated zones (autopilot tracking)."""
     mission_waypoints: int = 0
     """NAV_WAYPOINT items in the mission (the planned ones flown, plus a point where the path
     is left for the loiter)."""

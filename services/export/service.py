@@ -78,6 +78,7 @@ def export_source(
         start=settings.start, end=settings.end, nav_firmware=export.nav.firmware,
         takeoff=None if export.takeoff is None else takeoff_summary(export),
         first_waypoint=export.first_waypoint, last_waypoint=export.last_waypoint,
+        tracking_margin_m=settings.tracking_margin(),
         mission_waypoints=sum(i.command == MAV_CMD_NAV_WAYPOINT
                               for i in export.mission_items()),
         geofence_circles=len(export.fence_circles),

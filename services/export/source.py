@@ -76,9 +76,12 @@ def _xy_of(result: Any) -> list[tuple[float, float]]:
 
 
 def from_request(request: MissionRequest,
-                 progress: Callable[[float, float], None] | None = None) -> Source:
+                 progress: Callable[[float, float], None] | None = None,
+                 tracking_margin_m: float = 0.0) -> Source:
     """Fly the request offline with ``planners.trajectory.fly_offline`` (``progress(t_s,
-    remaining_m)`` after every replan) and export the flown trajectory."""
+    remaining_m)`` after every replan) and export the flown trajectory. The flight keeps
+    ``tracking_margin_m`` more from the zones than the request's r_UAV, so that the autopilot's
+    tracking error stays outside the fence (which keeps r_area + r_UAV)."""
     try:
         module = importlib.import_module("planners.trajectory")
         fly_offline = module.fly_offline
@@ -86,8 +89,18 @@ def from_request(request: MissionRequest,
         raise ExportError("request", "a bare mission request needs the offline planner "
                           "(planners.trajectory.fly_offline), which is not available: export a "
                           "mission record or {\"request\": ..., \"plan\": ...}") from None
-    run = fly_offline(request, progress=progress) if progress else fly_offline(request)
+    planned = request
+    if tracking_margin_m > 0.0:
+        vehicle = request.vehicle.model_copy(update={
+            "safety_radius_m": request.vehicle.safety_radius_m + tracking_margin_m})
+        planned = request.model_copy(update={"vehicle": vehicle})
+    run = fly_offline(planned, progress=progress) if progress else fly_offline(planned)
     source = Source(request, _xy_of(run), "offline plan")
+    if tracking_margin_m > 0.0:
+        source.notes.append(f"planned offline with r_UAV {planned.vehicle.safety_radius_m:g} m "
+                            f"(the request's {request.vehicle.safety_radius_m:g} m + the "
+                            f"autopilot's tracking margin {tracking_margin_m:g} m); the fence "
+                            f"keeps r_area + {request.vehicle.safety_radius_m:g} m")
     metrics = getattr(run, "metrics", None)
     if metrics is not None and not getattr(metrics, "reached", True):
         source.notes.append("the offline flight did not reach the target")
@@ -95,9 +108,10 @@ def from_request(request: MissionRequest,
 
 
 def load_source(doc: Any,
-                progress: Callable[[float, float], None] | None = None) -> Source:
+                progress: Callable[[float, float], None] | None = None,
+                tracking_margin_m: float = 0.0) -> Source:
     """A :class:`Source` from parsed JSON: MissionRecord, {request, plan} or MissionRequest
-    (``progress`` is handed to the offline planner)."""
+    (``progress`` and ``tracking_margin_m`` are handed to the offline planner)."""
     if not isinstance(doc, dict):
         raise ExportError("(root)", "expected a JSON object (mission record, "
                           "{\"request\", \"plan\"} or mission request)")
@@ -114,4 +128,4 @@ def load_source(doc: Any,
     except ExportError as exc:
         raise ExportError(exc.field, f"{exc.reason} (read as a mission request; a mission record "
                           "or {\"request\", \"plan\"} also works)") from None
-    return from_request(req, progress)
+    return from_request(req, progress, tracking_margin_m)
