@@ -352,7 +352,8 @@ def run_mission(name: str, args: argparse.Namespace, out: Path, port_base: int) 
     req_file.write_text(req.model_dump_json(indent=2), encoding="utf-8")
     settings = ExportSettings(firmware="ardupilot")
     # the same deterministic offline flight the CLI flies (with the tracking margin)
-    source = from_request(req, tracking_margin_m=settings.tracking_margin())
+    source = from_request(req, tracking_margin_m=settings.tracking_margin()
+                          + settings.tolerance_m)
     planned = np.asarray(source.trajectory, dtype=float)
     try:
         ex: MissionExport | None = build_export(req, source.trajectory, settings)
@@ -451,11 +452,13 @@ def main() -> int:
     if args.defaults is None:
         args.defaults = binary.parents[3] / "Tools" / "autotest" / "models" / "plane.parm"
     out = args.out or Path(tempfile.mkdtemp(prefix="sitl_check_"))
-    results = []
-    for name in args.missions.split(","):
+    names = args.missions.split(",")
+    for name in names:
         if name not in MISSIONS and name not in REFUSED:
             p.error(f"--missions: unknown {name!r} (known: "
                     f"{', '.join([*MISSIONS, *REFUSED])})")
+    results = []
+    for name in names:
         print(f"{name}: flying ...", file=sys.stderr)
         r = run_mission(name, args, out, args.port_base)
         results.append(r)

@@ -174,8 +174,11 @@ def run(args: argparse.Namespace) -> int:
     planning = _PlanningBar()
     try:
         try:
+            # a bare request is planned keeping the tracking margin plus the tolerance (the
+            # legs' own deviation) from the inflated zones
             source = load_source(read_json(args.source), planning,
-                                 tracking_margin_m=settings.tracking_margin())
+                                 tracking_margin_m=settings.tracking_margin()
+                                 + settings.tolerance_m)
         finally:
             planning.close()
         summary = export_source(source, settings, qgc=args.qgc, wpl=args.wpl, plot=args.plot,

@@ -80,8 +80,9 @@ def from_request(request: MissionRequest,
                  tracking_margin_m: float = 0.0) -> Source:
     """Fly the request offline with ``planners.trajectory.fly_offline`` (``progress(t_s,
     remaining_m)`` after every replan) and export the flown trajectory. The flight keeps
-    ``tracking_margin_m`` more from the zones than the request's r_UAV, so that the autopilot's
-    tracking error stays outside the fence (which keeps r_area + r_UAV)."""
+    ``tracking_margin_m`` more from the zones than the request's r_UAV (the CLI passes the
+    autopilot's tracking margin plus the simplification tolerance), so that the legs can keep
+    the tracking margin and the flown track stays outside the fence (r_area + r_UAV)."""
     try:
         module = importlib.import_module("planners.trajectory")
         fly_offline = module.fly_offline
@@ -98,8 +99,9 @@ def from_request(request: MissionRequest,
     source = Source(request, _xy_of(run), "offline plan")
     if tracking_margin_m > 0.0:
         source.notes.append(f"planned offline with r_UAV {planned.vehicle.safety_radius_m:g} m "
-                            f"(the request's {request.vehicle.safety_radius_m:g} m + the "
-                            f"autopilot's tracking margin {tracking_margin_m:g} m); the fence "
+                            f"(the request's {request.vehicle.safety_radius_m:g} m + "
+                            f"{tracking_margin_m:g} m for the autopilot's tracking and the "
+                            "legs' tolerance); the fence "
                             f"keeps r_area + {request.vehicle.safety_radius_m:g} m")
     metrics = getattr(run, "metrics", None)
     if metrics is not None and not getattr(metrics, "reached", True):
