@@ -337,7 +337,12 @@ def _against_plan(ex: MissionExport, items: list[RawItem], x: np.ndarray, y: np.
     t_first = f.reached.get(first)
     t_last = f.reached.get(last)
     flown_s = None if t_first is None or t_last is None else t_last - t_first
+    legs = np.array([geo.wgs84_to_enu(i.lat_deg, i.lon_deg, origin)[:2] for i in wp_items])
+    off_legs = np.full(len(pts), np.inf)
+    for a, b in itertools.pairwise(legs):
+        off_legs = np.minimum(off_legs, point_segment_distance(pts, a, b))
     return {"max_lateral_deviation_m": round(float(dev.max()), 1),
+            "max_off_legs_m": round(float(off_legs.max()), 1),
             "mean_lateral_deviation_m": round(float(dev.mean()), 1),
             "planned_s_first_to_last_waypoint": round(plan_s, 1),
             "flown_s_first_to_last_waypoint": None if flown_s is None else round(flown_s, 1)}

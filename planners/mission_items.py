@@ -352,15 +352,19 @@ def turn_check(points: Sequence[tuple[float, float]], turn_radius_m: float,
 
 
 def acceptance_radii(points: Sequence[tuple[float, float]], turn_radius_m: float,
-                     arrival_radius_m: float) -> list[float]:
-    """r_i = max(1 m, ⌊min(R, ½ min(adjacent legs), 255 m)⌋); the last point takes the arrival
-    radius (also in whole metres, rounded down). Whole metres because ArduPlane keeps no more
-    (one byte per radius), so what is uploaded is what is stored and read back."""
+                     arrival_radius_m: float, floor_m: float = 0.0) -> list[float]:
+    """r_i = max(1 m, ⌊min(R, max(½ min(adjacent legs), floor), 255 m)⌋); the last point takes
+    the arrival radius (also in whole metres, rounded down). Whole metres because ArduPlane
+    keeps no more (one byte per radius), so what is uploaded is what is stored and read back.
+    ``floor`` (twice the tracking margin) keeps a waypoint reachable by a track that strays
+    from its legs: on short legs neighbouring circles then overlap, and the autopilot
+    completes them in turn."""
     legs = [math.dist(a, b) for a, b in itertools.pairwise(points)]
     out = []
     for i in range(len(points)):
         near = [legs[k] for k in (i - 1, i) if 0 <= k < len(legs)]
-        r = min([turn_radius_m, MAX_ACCEPTANCE_M] + [0.5 * ell for ell in near])
+        half = min(0.5 * ell for ell in near) if near else turn_radius_m
+        r = min(turn_radius_m, MAX_ACCEPTANCE_M, max(half, floor_m))
         out.append(max(MIN_ACCEPTANCE_M, float(math.floor(r))))
     if out:
         out[-1] = max(MIN_ACCEPTANCE_M, float(math.floor(min(arrival_radius_m,
@@ -412,7 +416,7 @@ def build_export(
         warnings.append(f"flown as a {R:.1f} m-radius arc, the turn at waypoint "
                         f"{turns.worst_waypoint} comes {-turns.min_clearance_m:.1f} m into the "
                         f"inflated no-fly zone {turns.worst_zone!r}")
-    radii = acceptance_radii(simp.points, R, request.planner.arrival_radius_m)
+    radii = acceptance_radii(simp.points, R, request.planner.arrival_radius_m, 2.0 * track)
     waypoints = []
     for (x, y), r in zip(simp.points, radii, strict=True):
         lat, lon, _ = geo.enu_to_wgs84(x, y, origin)

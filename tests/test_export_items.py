@@ -86,6 +86,9 @@ def test_acceptance_radius_rule() -> None:
     assert r == [94.0, 20.0, 20.0, 15.0]  # whole metres, rounded down: ArduPlane keeps bytes
     assert acceptance_radii([(0.0, 0.0), (0.5, 0.0), (0.5, 9.0)], 94.6, 15.0)[0] == 1.0
     assert acceptance_radii([(0.0, 0.0), (900.0, 0.0)], 400.0, 15.7) == [255.0, 15.0]
+    # with a floor (twice the tracking margin), short legs still get reachable circles
+    assert acceptance_radii(pts, 94.6, 15.0, floor_m=30.0) == [94.0, 30.0, 30.0, 15.0]
+    assert acceptance_radii(pts, 25.0, 15.0, floor_m=30.0)[1] == 25.0  # never above R
 
 
 def test_geofence_is_inflated_zones_and_bounds(path: np.ndarray) -> None:
