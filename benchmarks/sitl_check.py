@@ -225,6 +225,13 @@ def analyse(name: str, req: MissionRequest, ex: MissionExport, items: list[RawIt
     out = outside_box(x, y, b)
     inside_zone = np.zeros_like(x)
     worst_zone = None
+    zone_clear = min((float(np.min(np.hypot(x - z.x_m, y - z.y_m)))
+                      - z.radius_m - req.vehicle.safety_radius_m
+                      for z in req.map.no_fly_zones), default=None)
+    airborne = alt > 2.0
+    fence_clear = float(np.min(np.minimum.reduce([x - b.x_min_m, b.x_max_m - x, y - b.y_min_m,
+                                                  b.y_max_m - y])[airborne])) \
+        if airborne.any() else None
     for z in req.map.no_fly_zones:
         r = z.radius_m + req.vehicle.safety_radius_m
         pen = r - np.hypot(x - z.x_m, y - z.y_m)
@@ -259,6 +266,8 @@ def analyse(name: str, req: MissionRequest, ex: MissionExport, items: list[RawIt
         "flight_s": round(float(t[-1]), 1) if len(t) else 0.0,
         "max_outside_fence_m": round(float(out.max()), 1),
         "max_inside_exclusion_m": round(float(max(0.0, inside_zone.max())), 1),
+        "min_zone_clearance_m": None if zone_clear is None else round(zone_clear, 1),
+        "min_fence_clearance_airborne_m": None if fence_clear is None else round(fence_clear, 1),
         "worst_zone": worst_zone if inside_zone.max() > 0 else None,
         "waypoints": waypoints,
         "all_within": all(w["within"] for w in waypoints),
@@ -313,8 +322,9 @@ def _climb_out(x: np.ndarray, y: np.ndarray, alt: np.ndarray, ex: MissionExport)
 def _against_plan(ex: MissionExport, items: list[RawItem], x: np.ndarray, y: np.ndarray,
                   t: np.ndarray, seq: np.ndarray, planned_xy: np.ndarray, origin: Any,
                   f: Flight) -> dict[str, Any]:
-    """Lateral deviation from the planned dense path over the legs flown as planned (from the
-    first planned waypoint to the last one before the loiter), and the time between them."""
+    """Lateral deviation from the planned dense path and from the exported legs (from the join
+    point of the climb circle to the last waypoint before the loiter), while the autopilot flies
+    towards the second to the last waypoint, and the time between the first and the last."""
     wp_items = [i for i in items if i.command == 16 and i.seq > 0]
     if len(wp_items) < 2:
         return {}
@@ -337,7 +347,8 @@ def _against_plan(ex: MissionExport, items: list[RawItem], x: np.ndarray, y: np.
     t_first = f.reached.get(first)
     t_last = f.reached.get(last)
     flown_s = None if t_first is None or t_last is None else t_last - t_first
-    legs = np.array([geo.wgs84_to_enu(i.lat_deg, i.lon_deg, origin)[:2] for i in wp_items])
+    legs = np.array(([ex.takeoff.climb.join_xy] if ex.takeoff is not None else [])
+                    + [geo.wgs84_to_enu(i.lat_deg, i.lon_deg, origin)[:2] for i in wp_items])
     off_legs = np.full(len(pts), np.inf)
     for a, b in itertools.pairwise(legs):
         off_legs = np.minimum(off_legs, point_segment_distance(pts, a, b))
@@ -421,14 +432,14 @@ def run_mission(name: str, args: argparse.Namespace, out: Path, port_base: int) 
 
 def table(results: list[dict[str, Any]]) -> str:
     rows = ["mission   exit verified  wps within  max|dAlt|  out-of-fence  in-zone  "
-            "loiter(flown/model)  loiter-in  climb(flown/model)"]
+            "zone-clear  loiter(flown/model)  loiter-in  climb(flown/model)"]
     for r in results:
         lo, cl = r.get("loiter", {}), r.get("climb", {})
         rows.append(
             f"{r['mission']:<9} {r['export_exit']:>4} {r['verified']!s:>8} "
             f"{len(r.get('waypoints', [])):>4} {r.get('all_within')!s:>6} "
             f"{r.get('max_altitude_error_m')!s:>9}  {r.get('max_outside_fence_m')!s:>12} "
-            f"{r.get('max_inside_exclusion_m')!s:>8}  "
+            f"{r.get('max_inside_exclusion_m')!s:>8}  {r.get('min_zone_clearance_m')!s:>10}  "
             f"{lo.get('flown_mean_m')!s:>8}/{lo.get('model_flown_m')!s:<10} "
             f"{lo.get('inside_fence')!s:>9}  {cl.get('flown_mean_m')!s:>8}/"
             f"{cl.get('model_flown_m')!s}")
