@@ -17,6 +17,9 @@ hour here). Usage::
     python benchmarks/sitl_check.py --arduplane /work/sitl/ardupilot/build/sitl/bin/arduplane \\
         [--speedup 4] [--missions default,s3-120,s13,s21-100,s11] [--out DIR] [--json]
 
+Missions: the default one (seed 7, 243.84 m) and maps 3 (at 120 m), 13, 21 (at 100 m) and 11
+of the same generator, all with the default start, target and vehicle.
+
 Prints a table (stderr) and, with --json, one JSON document (stdout).
 """
 
@@ -66,9 +69,8 @@ MISSIONS = {
     "s3-120": (3, 120.0),
     "s13": (13, None),
     "s21-100": (21, 100.0),
+    "s11": (11, None),
 }
-REFUSED = {"s11": (11, None)}
-"""Maps where no climb circle fits: the export must refuse (exit 1) with the reason."""
 
 
 @dataclass
@@ -85,7 +87,7 @@ class Flight:
 
 
 def request_for(name: str) -> MissionRequest:
-    seed, altitude = {**MISSIONS, **REFUSED}[name]
+    seed, altitude = MISSIONS[name]
     req = default_mission(seed, mission_id=name)
     if altitude is not None:
         req = req.model_copy(update={"altitude_m": altitude})
@@ -374,7 +376,7 @@ def run_mission(name: str, args: argparse.Namespace, out: Path, port_base: int) 
     try:
         ex: MissionExport | None = build_export(req, source.trajectory, settings)
     except ExportError:
-        ex = None  # the CLI must refuse it too
+        ex = None  # refused (no room for the climb circle): the CLI must refuse it too
     lat, lon, _ = geo.enu_to_wgs84(req.start.x_m, req.start.y_m, origin)
     compass = (90.0 - req.start.heading_deg) % 360.0
     home = f"{lat:.7f},{lon:.7f},{origin.alt_m:g},{compass:g}"
@@ -470,9 +472,8 @@ def main() -> int:
     out = args.out or Path(tempfile.mkdtemp(prefix="sitl_check_"))
     names = args.missions.split(",")
     for name in names:
-        if name not in MISSIONS and name not in REFUSED:
-            p.error(f"--missions: unknown {name!r} (known: "
-                    f"{', '.join([*MISSIONS, *REFUSED])})")
+        if name not in MISSIONS:
+            p.error(f"--missions: unknown {name!r} (known: {', '.join(MISSIONS)})")
     results = []
     for name in names:
         print(f"{name}: flying ...", file=sys.stderr)

@@ -51,9 +51,10 @@ class NavModel:
     bank_limit_deg: float = 45.0
     """Bank the navigation may use in a circle (ArduPlane ROLL_LIMIT_DEG, PX4 FW_R_LIM)."""
     tracking_margin_m: float = 15.0
-    """Largest lateral distance of the flown track from its legs (ArduPlane SITL: 14.3 m, on
-    legs shorter than the L1 distance): the clearance planned legs must keep from the inflated
-    zones for the flown track to stay out of them."""
+    """Clearance the legs keep from the inflated zones for the track's lateral error; with the
+    5 m simplification tolerance on top (offline plans) it kept ArduPlane SITL's track, which
+    strayed 12–25 m from legs shorter than its L1 distance, ≥ 10 m from every inflated zone
+    (docs/export.md)."""
 
     def tracked_radius_m(self, commanded_m: float, alt_amsl_m: float,
                          airspeed_m_s: float) -> float:

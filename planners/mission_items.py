@@ -2,18 +2,21 @@
 
 Rules (docs/formulation.md, export section):
 
-- Waypoints are the simplified trajectory (planners/simplify.py), placed on the Earth through the
-  map origin (planners/geo.py, pymap3d ENU → WGS84), at ``altitude_m`` relative to home
-  (MAV_FRAME_GLOBAL_RELATIVE_ALT = 3). Home is the map origin.
-- Acceptance radius of waypoint i: r_i = min(R, ½·min(ℓ_{i−1}, ℓ_i)), at least 1 m, where
-  R = v² / (g tan φ_max) is the still-air turn radius (paper eq. 24–26 with |φ| ≤ φ_max, eq. 47)
-  and ℓ the adjacent leg lengths: the aircraft may start its turn one turn radius early, and the
-  acceptance circles of neighbouring waypoints never overlap. The last waypoint takes the
-  mission's arrival radius.
-- Cruise speed: MAV_CMD_DO_CHANGE_SPEED to the vehicle airspeed v after the first waypoint.
-- The target carries MAV_CMD_NAV_LOITER_UNLIM of radius ⌈R⌉ (clockwise) when the trajectory ends
-  within the arrival radius of it; the centre moves inwards when the circle would leave the map
-  bounds.
+- Waypoints are the simplified trajectory (planners/simplify.py; legs keep the autopilot's
+  tracking margin from the inflated zones wherever the trajectory does), placed on the Earth
+  through the map origin (planners/geo.py, pymap3d ENU → WGS84), at ``altitude_m`` relative to
+  home (MAV_FRAME_GLOBAL_RELATIVE_ALT = 3). Home is the launch point (ground start) or the map
+  origin (airborne start), at the origin's altitude.
+- Acceptance radius of waypoint i: r_i = ⌊min(R, max(½·min(ℓ_{i−1}, ℓ_i), 2·m_track))⌋, at least
+  1 m, where R = v² / (g tan φ_max) is the still-air turn radius (paper eq. 24–26 with
+  |φ| ≤ φ_max, eq. 47), ℓ the adjacent leg lengths and m_track the tracking margin; whole metres
+  as ArduPlane stores them. The last waypoint takes the mission's arrival radius.
+- Ground start: NAV_TAKEOFF, DO_CHANGE_SPEED to v, NAV_LOITER_TO_ALT on a circle tangent to the
+  planned path (planners/launch.py); airborne start: DO_CHANGE_SPEED after the first waypoint.
+- The target carries MAV_CMD_NAV_LOITER_UNLIM of radius ⌈R⌉ (explicit direction) when the
+  trajectory ends within the arrival radius of it, centred so that the circle the autopilot
+  flies (planners/autopilot_nav.py) stays inside the bounds and clear of the inflated zones; the
+  path is left for it where the turn onto it stays inside the fence.
 - Turns: each corner flown as a tangent arc of radius R must keep eq. (50) too; a corner that
   does not is a warning (autopilots round corners their own way: this is the check's model).
 - Geofence: each no-fly zone is an exclusion circle of radius r_area + r_UAV (eq. 50); the map
