@@ -53,7 +53,7 @@ class NavModel:
     tracking_margin_m: float = 15.0
     """Clearance the legs keep from the inflated zones for the track's lateral error; with the
     5 m simplification tolerance on top (offline plans) it kept ArduPlane SITL's track, which
-    strayed 12–25 m from legs shorter than its L1 distance, ≥ 10 m from every inflated zone
+    strayed 12–30 m from legs shorter than its L1 distance, ≥ 8.9 m from every inflated zone
     (docs/export.md)."""
 
     def tracked_radius_m(self, commanded_m: float, alt_amsl_m: float,
