@@ -50,6 +50,8 @@ AREA_CHECK_MARGIN_M = 1.0
 """... and (`skytether` preset) this much inside the area until it arrives (eq. 49)."""
 CONTINUATION_S = 6.0
 """A route-pursuit continuation must keep out of the zones and inside the area this long."""
+PURSUIT_LOOKAHEADS_M = (50.0, 25.0)
+"""Look-aheads tried for the route-pursuit continuation."""
 CAPTURE_EVERY = 4
 """Near the target, the standard capture candidates are simulated every this many replans (and
 whenever nothing is committed); the committed capture and the NLP's plan every replan."""
@@ -228,6 +230,17 @@ class MissionPlanner:
             # near the target the way out is a capture, judged below
             flown, why = self._check(state, res.roll_cmd, res.dt_s, CHECK_MARGIN_M,
                                      AREA_CHECK_MARGIN_M, way_out=not near)
+            if why is not None and self.area is not None:
+                # a plan that may not be flown: once more from a guess along the flyable route
+                # (another local solution) before a fallback
+                retry = getattr(self.horizon, "retry_along_route", lambda: None)()
+                if retry is not None and np.all(np.isfinite(retry.roll_cmd)):
+                    flown2, why2 = self._check(state, retry.roll_cmd, retry.dt_s,
+                                               CHECK_MARGIN_M, AREA_CHECK_MARGIN_M,
+                                               way_out=not near)
+                    retry.solve_ms += res.solve_ms
+                    if why2 is None:
+                        res, flown, why = retry, flown2, None
         if near:
             out = self._capture_plan(state, t_s, res, why)
             if out is not None:
@@ -427,13 +440,15 @@ class MissionPlanner:
         if route is None:
             return None
         steps = max(n, math.ceil(CONTINUATION_S / self.dt_s))
-        cmds = pursue(end, route[0], route[1], steps, self.dt_s, self.field_lateral, (wx, wy))
-        fine: list[tuple[float, float]] = []
-        rollout(end, cmds, self.dt_s, self.request, fine)
-        pts = np.array(fine)
-        if not zones_clear(pts, self.request, tol_m=0.0) or not inside_area(pts, self.request):
-            return None
-        return cmds[:n]
+        for look in PURSUIT_LOOKAHEADS_M:  # a shorter look-ahead cuts fewer corners
+            cmds = pursue(end, route[0], route[1], steps, self.dt_s, self.field_lateral,
+                          (wx, wy), lookahead_m=look)
+            fine: list[tuple[float, float]] = []
+            rollout(end, cmds, self.dt_s, self.request, fine)
+            pts = np.array(fine)
+            if zones_clear(pts, self.request, tol_m=0.0) and inside_area(pts, self.request):
+                return cmds[:n]
+        return None
 
     def _escape(self, state: LateralState) -> float | None:
         """`paper` preset: the geofence's constant command with the most clearance from here

@@ -580,6 +580,8 @@ class SkytetherHorizon:
         """The largest ground turn radius and the roll-in distance of the horizon's terminal
         room-to-turn rows."""
         self.solves = 0
+        self._last: tuple[Array, Array, float, float] | None = None
+        """The last solve's (x0, parameters, u⁻, time), for ``retry_along_route``."""
         self.route_tried = 0
         self.route_taken = 0
         """Route candidates solved, and kept (ROUTE_CANDIDATE)."""
@@ -706,12 +708,37 @@ class SkytetherHorizon:
         res, z, lg, lx = nlp.solve(p, u_prev, guess, None if cold else lam_g,
                                    None if cold else lam_x, cold=cold)
         self.solves += 1
+        self._last = (x0, p, u_prev, t_s)
         # only while the warm solve left half the budget: the two together stay within 1.5 ×
         if self._route_due(x0) and res.solve_ms < 500.0 * self.request.planner.solve_budget_s:
             res, z, lg, lx = self._route_candidate(x0, p, u_prev, (res, z, lg, lx))
         if res.success:
             self.failures = 0
             self._z, self._lam_g, self._lam_x, self._t0 = z, lg, lx, t_s
+        return res
+
+    def retry_along_route(self) -> HorizonSolution | None:
+        """The last solve again, from a guess along the flyable route (same parameters), for a
+        plan the planner would not fly; None when there is no route or it does not converge.
+        On success it becomes the warm start."""
+        if self.field is None or self._last is None:
+            return None
+        x0, p, u_prev, t_s = self._last
+        nlp = self.nlp
+        wind = self.request.wind.components_m_s
+        route = self.field.route_from(float(x0[0]), float(x0[1]),
+                                      ground_track(float(x0[2]), nlp.v, *wind))
+        if route is None:
+            return None
+        roll = pursue(LateralState(*map(float, x0)), route[0], route[1], self.M, self.dt,
+                      self.lateral, wind)
+        res, z, lg, lx = nlp.solve(p, u_prev, nlp.pack(nlp.simulate(x0, roll, wind), roll,
+                                                       u_prev))
+        self.route_tried += 1
+        if not res.success:
+            return None
+        self.failures = 0
+        self._z, self._lam_g, self._lam_x, self._t0 = z, lg, lx, t_s
         return res
 
     def _route_due(self, x0: Array) -> bool:
