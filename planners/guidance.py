@@ -20,7 +20,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -145,14 +145,26 @@ def _rasters(request: MissionRequest, inflate_m: float
     ny = math.ceil((b.y_max_m - b.y_min_m) / RASTER_M) + 1
     gx = b.x_min_m + RASTER_M * np.arange(nx)
     gy = b.y_min_m + RASTER_M * np.arange(ny)
-    X, Y = np.meshgrid(gx, gy)
-    blocked = np.zeros(X.shape, dtype=bool)
+    blocked = np.zeros((ny, nx), dtype=bool)
     for z in request.map.no_fly_zones:
-        blocked |= (X - z.x_m) ** 2 + (Y - z.y_m) ** 2 <= (z.radius_m + inflate_m) ** 2
-    cov = np.zeros(X.shape, dtype=bool)
+        _paint(blocked, gx, gy, z.x_m, z.y_m, z.radius_m + inflate_m)
+    cov = np.zeros((ny, nx), dtype=bool)
     for s in request.map.base_stations:
-        cov |= (X - s.x_m) ** 2 + (Y - s.y_m) ** 2 <= s.coverage_radius_m**2
+        _paint(cov, gx, gy, s.x_m, s.y_m, s.coverage_radius_m)
     return blocked.astype(float), cov.astype(float), b.x_min_m, b.y_min_m, nx, ny
+
+
+def _paint(r: NDArray[np.bool_], gx: NDArray[np.floating[Any]], gy: NDArray[np.floating[Any]],
+           cx: float, cy: float, rad: float) -> None:
+    """Set the cells of ``r`` (rows y, columns x) within ``rad`` of (cx, cy): only the disc's
+    bounding box is visited, so a map's cost grows with the discs' areas, not their number
+    times the raster's."""
+    i0, i1 = np.searchsorted(gx, cx - rad), np.searchsorted(gx, cx + rad, side="right")
+    j0, j1 = np.searchsorted(gy, cy - rad), np.searchsorted(gy, cy + rad, side="right")
+    if i0 >= i1 or j0 >= j1:
+        return
+    dx, dy = gx[i0:i1] - cx, gy[j0:j1] - cy
+    r[j0:j1, i0:i1] |= dx[None, :] ** 2 + dy[:, None] ** 2 <= rad**2
 
 
 LATTICES: LruCache[Lattice] = LruCache(8)

@@ -569,6 +569,13 @@ class SkytetherHorizon:
         """The map zone index held by each zone slot (−1: empty)."""
         self.lateral = lateral_params(request)
         """The lateral model's parameters the route candidate's pursuit rolls out (eq. 24, 48)."""
+        r_uav = request.vehicle.safety_radius_m
+        zs = request.map.no_fly_zones
+        self._zones = (np.array([z.x_m for z in zs], dtype=float),
+                       np.array([z.y_m for z in zs], dtype=float),
+                       np.array([z.radius_m + r_uav + DISCRETISATION_MARGIN_M for z in zs],
+                                dtype=float))
+        """Zone centres and radii inflated by r_uav and the discretisation margin."""
         st = request.map.base_stations
         self._stations = np.array([[s.x_m for s in st], [s.y_m for s in st],
                                    [s.coverage_radius_m for s in st]], dtype=float).reshape(3, -1)
@@ -601,15 +608,11 @@ class SkytetherHorizon:
         last call. A zone keeps its slot while it stays among the K nearest reachable ones,
         so the shifted multipliers of the warm start stay with their zone (a swap of two
         slots' order sent a warm solve of the seed-18 Step 3 mission to another route)."""
-        r_uav = self.request.vehicle.safety_radius_m
-        rows = []
-        for i, z in enumerate(self.request.map.no_fly_zones):
-            R = z.radius_m + r_uav + DISCRETISATION_MARGIN_M
-            gap = math.hypot(z.x_m - x, z.y_m - y) - R
-            if gap <= self.nlp.reach_m:
-                rows.append((gap, i, z.x_m, z.y_m, R))
-        rows.sort()
-        rows = rows[:ZONE_SLOTS]
+        zx, zy, zr = self._zones
+        gap = np.hypot(zx - x, zy - y) - zr
+        near = np.flatnonzero(gap <= self.nlp.reach_m)
+        near = near[np.lexsort((near, gap[near]))][:ZONE_SLOTS]  # by gap, then index
+        rows = [(float(gap[i]), int(i), float(zx[i]), float(zy[i]), float(zr[i])) for i in near]
         wanted = {r[1]: r for r in rows}
         old = self._slot_zone
         slots = [i if i in wanted else -1 for i in old]
