@@ -33,8 +33,8 @@ sys.path.insert(0, str(REPO))
 
 from tqdm import tqdm  # noqa: E402
 
-from planners.longitudinal.experiments import SCENARIOS, ControllerName, experiment  # noqa: E402
 from simulator.aircraft import Aircraft  # noqa: E402
+from simulator.control.experiments import SCENARIOS, ControllerName, experiment  # noqa: E402
 
 VEHICLE_STEP_S = 0.05
 
@@ -66,9 +66,9 @@ def solver_comparison() -> dict[str, dict[str, float]]:
     import casadi as ca
     import daqp
 
-    from planners.longitudinal.experiments import run, scenario
-    from planners.longitudinal.model import linear_model, trim
-    from planners.longitudinal.mpc import MpcController
+    from simulator.control.experiments import run, scenario
+    from simulator.control.model import linear_model, trim
+    from simulator.control.mpc import MpcController
     from simulator.gtm import GtmParams
 
     recorded: list[dict[str, np.ndarray]] = []

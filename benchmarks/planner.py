@@ -1,12 +1,13 @@
-"""Planner speed on the default mission at Step 1 (issue 4 §6): build, cold and warm solves.
+"""Planner speed on the default mission at Step 1: build, cold and warm solves.
 
     .venv/bin/python benchmarks/planner.py [--json] [--preset skytether|paper]
         [--solver ipopt|fatrop|sqpmethod:qrqp|sqpmethod:osqp] [--builds 3]
 
-Prints a table, or with --json {"warm_ms": {"p50", "p99", "max"}, "cold_ms", "build_s",
-"wall_over_flight", ...}. Solve times are CasADi's t_wall_total of each solve; "warm" are all
-solves of one flown mission after the first; wall_over_flight is the wall time of the whole
-offline mission (planner + 100 Hz vehicle, build excluded) over its flight time.
+Prints a table, or with --json {"warm_ms": {"p50", "p99", "max"}, "cold_ms", "build_s" (a fresh
+process), "build_new_map_s" (a new map, the NLP already built), "wall_over_flight", ...}. Solve
+times are CasADi's t_wall_total of each solve; "warm" are all solves of one flown mission after
+the first; wall_over_flight is the wall time of the whole offline mission (planner + 100 Hz
+vehicle, build excluded) over its flight time.
 """
 
 from __future__ import annotations
@@ -21,14 +22,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planners import guidance
+from planners import guidance, heading_lattice
 from planners.metrics import percentiles
 from planners.scenarios import default_mission
-from planners.trajectory import (
-    MissionPlanner,
-    fly_offline,
-    skytether_nlp,
-)
+from planners.trajectory import MissionPlanner, fly_offline, horizon_nlp
+from planners.trajectory.options import NlpOptions, SkytetherOptions, default_options
 from simulator.lateral import LateralState
 
 
@@ -40,28 +38,35 @@ def main() -> int:
     ap.add_argument("--builds", type=int, default=3)
     ap.add_argument("--budget", type=float, default=None, help="solve budget (s)")
     args = ap.parse_args()
-    skytether_nlp.SOLVER = args.solver
     req = default_mission()
     req.planner.preset = args.preset
+    options = (SkytetherOptions(nlp=NlpOptions(solver=args.solver)) if args.preset == "skytether"
+               else default_options("paper"))
     if args.budget is not None:
         req.planner.solve_budget_s = args.budget
-    builds, shared_builds, colds = [], [], []
+    builds, map_builds, shared_builds, colds = [], [], [], []
     planner = None
     try:
         for _ in range(max(1, args.builds)):
-            skytether_nlp.NLPS.clear()  # a map never seen: NLP and lattice built
+            horizon_nlp.NLPS.clear()  # a fresh process: NLP and lattices built
             guidance.LATTICES.clear()
+            heading_lattice.HEADING_LATTICES.clear()
             t0 = time.perf_counter()
-            planner = MissionPlanner(req)
+            planner = MissionPlanner(req, options)
             builds.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()  # another mission on the same map: both shared
-            planner = MissionPlanner(req)
+            guidance.LATTICES.clear()  # a map never seen: the lattices built, the NLP shared
+            heading_lattice.HEADING_LATTICES.clear()
+            t0 = time.perf_counter()
+            planner = MissionPlanner(req, options)
+            map_builds.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()  # another mission on the same map: all shared
+            planner = MissionPlanner(req, options)
             shared_builds.append(time.perf_counter() - t0)
             s = LateralState(req.start.x_m, req.start.y_m, math.radians(req.start.heading_deg))
             out = planner.plan(s, 0.0)
             colds.append(out.stats.solve_ms)
         assert planner is not None
-        planner = MissionPlanner(req)
+        planner = MissionPlanner(req, options)
         t0 = time.perf_counter()
         run = fly_offline(req, planner=planner)
         wall = time.perf_counter() - t0
@@ -78,6 +83,7 @@ def main() -> int:
         "warm_p90_ms": percentiles(warm).get("p90"),
         "cold_ms": statistics.median(colds),
         "build_s": statistics.median(builds),
+        "build_new_map_s": statistics.median(map_builds),
         "build_shared_s": statistics.median(shared_builds),
         "wall_over_flight": wall / max(m.flight_time_s, 1e-9),
         "wall_s": wall,
@@ -95,7 +101,8 @@ def main() -> int:
         print(json.dumps(doc, indent=2))
     else:
         print(f"{'preset / solver':<26}{args.preset} / {args.solver}")
-        print(f"{'build (median)':<26}{doc['build_s']:.2f} s (same map again: "
+        print(f"{'build (median)':<26}{doc['build_s']:.2f} s (a new map, NLP built: "
+              f"{doc['build_new_map_s']:.2f} s; same map again: "
               f"{doc['build_shared_s'] * 1e3:.0f} ms)")
         print(f"{'cold solve (median)':<26}{doc['cold_ms']:.1f} ms")
         w = doc["warm_ms"]

@@ -17,7 +17,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-G = 9.80665
+from schemas.common import STANDARD_GRAVITY_M_S2
+
+G = STANDARD_GRAVITY_M_S2
 ISA_T0_K = 288.15
 ISA_LAPSE_K_M = 0.0065
 ISA_EXPONENT = G / (287.053 * ISA_LAPSE_K_M) - 1.0

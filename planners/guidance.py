@@ -138,7 +138,7 @@ class Lattice:
         return csr_matrix((cost, (a, b)), shape=(n, n))
 
 
-def _rasters(request: MissionRequest, inflate_m: float
+def zone_coverage_rasters(request: MissionRequest, inflate_m: float
              ) -> tuple[Array, Array, float, float, int, int]:
     b = request.map.bounds
     nx = math.ceil((b.x_max_m - b.x_min_m) / RASTER_M) + 1
@@ -194,7 +194,7 @@ def _score_lattice(request: MissionRequest, *, spacing_m: float, margin_m: float
     nx = math.floor((b.x_max_m - b.x_min_m) / spacing_m) + 1
     ny = math.floor((b.y_max_m - b.y_min_m) / spacing_m) + 1
     inflate = request.vehicle.safety_radius_m + margin_m
-    blocked, cov, rx0, ry0, rnx, rny = _rasters(request, inflate)
+    blocked, cov, rx0, ry0, rnx, rny = zone_coverage_rasters(request, inflate)
     wx, wy = wind
 
     def lookup(r: Array, px: NDArray[np.floating], py: NDArray[np.floating]) -> Array:
@@ -239,7 +239,7 @@ def _score_lattice(request: MissionRequest, *, spacing_m: float, margin_m: float
     return lat
 
 
-def _path(pred: NDArray[np.int32], start: int, goal: int, forward: bool) -> list[int]:
+def lattice_path(pred: NDArray[np.int32], start: int, goal: int, forward: bool) -> list[int]:
     """Node sequence start → goal from Dijkstra predecessors."""
     out = []
     if forward:  # predecessors rooted at start
@@ -271,7 +271,7 @@ class RouteFigures:
     nodes: list[int] = field(default_factory=list)
 
 
-def _route_figures(lat: Lattice, nodes: list[int]) -> RouteFigures:
+def route_figures(lat: Lattice, nodes: list[int]) -> RouteFigures:
     """Summed edge figures of a state sequence (nodes, or node·per_node + k states)."""
     b = np.asarray(nodes[1:], dtype=np.int64)
     k = lat.edges(np.asarray(nodes[:-1], dtype=np.int64), b)
@@ -380,9 +380,9 @@ class Guidance:
         self.start = start
         self.pred = pred
         v = dist.reshape(lat.ny, lat.nx)
-        self.value = _fill_blocked(v, lat.h / request.vehicle.airspeed_m_s * 3.0)
-        self.route_nodes = _path(pred, start, goal, forward=False)
-        self.route = _route_figures(lat, self.route_nodes)
+        self.value = fill_blocked(v, lat.h / request.vehicle.airspeed_m_s * 3.0)
+        self.route_nodes = lattice_path(pred, start, goal, forward=False)
+        self.route = route_figures(lat, self.route_nodes)
 
     def route_xy(self) -> tuple[Array, Array]:
         return self.lattice.xy(np.asarray(self.route_nodes))
@@ -408,7 +408,7 @@ class Guidance:
                      + (1 - a) * b * v[j + 1, i] + a * b * v[j + 1, i + 1])
 
 
-def _fill_blocked(v: Array, step_cost: float) -> Array:
+def fill_blocked(v: Array, step_cost: float) -> Array:
     """Replace unreachable (infinite) values by their finite neighbours' maximum plus a step
     cost, repeatedly, so the field stays finite and rises into the zones."""
     v = v.copy()
@@ -493,19 +493,19 @@ def weight_sweep(lat: Lattice, start: int, goals: NDArray[np.int64], extra_s: fl
         if not np.isfinite(dist[goals]).any():
             raise GuidanceInfeasible(infeasible)
         goal = int(goals[np.argmin(dist[goals])])
-        nodes = _path(pred, start, goal, forward=True)
+        nodes = lattice_path(pred, start, goal, forward=True)
         key = tuple(nodes)
         if key in seen:
             continue
         seen.add(key)
-        f = _route_figures(lat, nodes)
+        f = route_figures(lat, nodes)
         pts.append(EnvelopePoint(float(w), f.flight_time_s + extra_s, f.disconnection_time_s,
                                  f.longest_outage_s))
-    hull_t, hull_d = _lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
+    hull_t, hull_d = lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
     return Envelope(pts, hull_t, hull_d)
 
 
-def _lower_hull(points: list[tuple[float, float]]) -> tuple[Array, Array]:
+def lower_hull(points: list[tuple[float, float]]) -> tuple[Array, Array]:
     """Lower-left convex hull (non-increasing in disconnection as flight time grows)."""
     pts = sorted(set(points))
     hull: list[tuple[float, float]] = []

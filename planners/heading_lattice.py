@@ -41,19 +41,20 @@ from planners.guidance import (
     EnvelopePoint,
     GuidanceInfeasible,
     Lattice,
-    _fill_blocked,
-    _lower_hull,
-    _path,
-    _rasters,
+    fill_blocked,
     ground_speed,
+    lattice_path,
+    lower_hull,
     weight_sweep,
+    zone_coverage_rasters,
 )
 from planners.guidance import RASTER_M as _RASTER_M
 from planners.min_time import MinTimeFlight, fly_min_time
+from schemas.common import STANDARD_GRAVITY_M_S2
 from schemas.mission import MissionRequest, ObjectiveWeights
 
 Array = NDArray[np.float64]
-G = 9.80665
+G = STANDARD_GRAVITY_M_S2
 
 DIRS: tuple[tuple[int, int], ...] = tuple(sorted(OFFSETS, key=lambda o: math.atan2(o[1], o[0])
                                                  % (2 * math.pi)))
@@ -244,7 +245,8 @@ def _score(request: MissionRequest, h: float, margin_m: float, bank_fraction: fl
     v = veh.airspeed_m_s
     nx = math.floor((b.x_max_m - b.x_min_m) / h) + 1
     ny = math.floor((b.y_max_m - b.y_min_m) / h) + 1
-    blocked, cov, _rx0, _ry0, _rnx, _rny = _rasters(request, veh.safety_radius_m + margin_m)
+    blocked, cov, _rx0, _ry0, _rnx, _rny = zone_coverage_rasters(
+        request, veh.safety_radius_m + margin_m)
     bank = bank_fraction * math.radians(veh.bank_limit_deg)
     prims = primitives(h, lambda th: ground_turn_radius(th, v, bank, wx, wy))
 
@@ -425,7 +427,7 @@ def _next_codes(nxt: NDArray[np.int32], nx: int) -> NDArray[np.uint16]:
 def _capped(v: Array, cap: float, step_cost: float) -> Array:
     """Finite values: a direction with no flyable way on costs the node's best plus ``cap``
     (and at most that); nodes with no flyable state rise into the zones from their neighbours."""
-    best = _fill_blocked(v.min(axis=2), step_cost)
+    best = fill_blocked(v.min(axis=2), step_cost)
     return np.asarray(np.minimum(v, best[:, :, None] + cap))
 
 
@@ -443,7 +445,7 @@ def _uniform(v: Array) -> Array:
     return np.asarray(vv[:, :, k] * (1 - f) + vv[:, :, k + 1] * f)
 
 
-def _flyable_start(request: MissionRequest, spacing_m: float, margin_m: float
+def flyable_start(request: MissionRequest, spacing_m: float, margin_m: float
                    ) -> tuple[HeadingLattice, int, NDArray[np.int64], float]:
     """The full-bank lattice, the start state, the goal states and the time from the true start
     to the start node."""
@@ -473,14 +475,14 @@ def _least_time(request: MissionRequest, lat: HeadingLattice, start: int,
     zone)."""
     dist, pred = dijkstra(lat.matrix(1.0, 1e-4), indices=start, return_predecessors=True)
     goal = int(goals[np.argmin(dist[goals])])
-    px, py = lat.xy(np.asarray(_path(pred, start, goal, forward=True)) // NK)
+    px, py = lat.xy(np.asarray(lattice_path(pred, start, goal, forward=True)) // NK)
     return fly_min_time(request, px, py, float(dist[goal]) + extra)
 
 
 def least_time_flight(request: MissionRequest, *, spacing_m: float = 10.0,
                       margin_m: float = 2.0) -> MinTimeFlight | None:
     """The continuous least-time flight to the arrival disc (None if its solve fails)."""
-    return _least_time(request, *_flyable_start(request, spacing_m, margin_m))
+    return _least_time(request, *flyable_start(request, spacing_m, margin_m))
 
 
 def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m: float = 10.0,
@@ -491,7 +493,7 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
     continuous least-time flight (:func:`least_time_flight`) joins the points: the lattice's
     shortest route is 0.07–3.3 % slower than the aircraft can fly (docs/formulation.md, planner
     §3)."""
-    lat, start, goals, extra = _flyable_start(request, spacing_m, margin_m)
+    lat, start, goals, extra = flyable_start(request, spacing_m, margin_m)
     env = weight_sweep(lat, start, goals, extra, n_weights,
                        "target: no flyable route from the start state")
     best = _least_time(request, lat, start, goals, extra) if least_time else None
@@ -500,7 +502,7 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
     m = best.metrics
     pts = [*env.points, EnvelopePoint(1.0, m.flight_time_s, m.disconnection_time_s,
                                       m.longest_outage_s, source="least_time")]
-    hull_t, hull_d = _lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
+    hull_t, hull_d = lower_hull([(p.flight_time_s, p.disconnection_time_s) for p in pts])
     return Envelope(pts, hull_t, hull_d)
 
 

@@ -29,9 +29,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from planners.casadi_model import IPOPT_QUIET, rk4
 from planners.escape import lateral_params
 from planners.metrics import mission_metrics
-from planners.trajectory.model import IPOPT_QUIET, rk4
 from schemas.messages import MissionMetrics
 from schemas.mission import MissionRequest
 from simulator.lateral import LateralParams, LateralState, rk4_step

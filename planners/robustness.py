@@ -29,8 +29,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from planners.ahp import resolve_weights
 from planners.escape import check_start_escape
-from planners.guidance import GuidanceInfeasible, _path, _route_figures
-from planners.heading_lattice import NK, THETA, _flyable_start, fly_min_time, ground_track
+from planners.guidance import GuidanceInfeasible, lattice_path, route_figures
+from planners.heading_lattice import NK, THETA, fly_min_time, flyable_start, ground_track
 from schemas.messages import MissionMetrics
 from schemas.mission import (
     AhpJudgment,
@@ -288,7 +288,7 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
     """J_ref of the module docstring; raises GuidanceInfeasible when the lattice finds no
     flyable route from the start state."""
     w = resolve_weights(request)
-    lat, start, goals, extra = _flyable_start(request, spacing_m, margin_m)
+    lat, start, goals, extra = flyable_start(request, spacing_m, margin_m)
     bound = request.planner.max_outage_s
     track0 = ground_track(math.radians(request.start.heading_deg),
                           request.vehicle.airspeed_m_s, *request.wind.components_m_s)
@@ -301,8 +301,8 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
         if not np.isfinite(dist[goals]).any():
             raise GuidanceInfeasible("target: no flyable route from the start state")
         goal = int(goals[np.argmin(dist[goals])])
-        nodes = _path(pred, start, goal, forward=True)
-        f = _route_figures(lat, nodes)
+        nodes = lattice_path(pred, start, goal, forward=True)
+        f = route_figures(lat, nodes)
         if bound is not None and f.longest_outage_s > bound:
             continue
         cands.append((objective(w, f.flight_time_s + extra, f.disconnection_time_s),
@@ -313,7 +313,7 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
     # the least-time flight from the lattice's shortest route
     dist, pred = dijkstra(lat.matrix(1.0, 1e-4), indices=start, return_predecessors=True)
     goal = int(goals[np.argmin(dist[goals])])
-    nodes = _path(pred, start, goal, forward=True)
+    nodes = lattice_path(pred, start, goal, forward=True)
     px, py = lat.xy(np.asarray(nodes) // NK)
     ls = fly_min_time(request, px, py, float(dist[goal]) + extra)
     if ls is not None:

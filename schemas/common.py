@@ -12,6 +12,9 @@ from pydantic import BaseModel, ConfigDict, Field
 SCHEMA_VERSION: Literal[1] = 1
 """Version of the bus contract carried by every message (``schema_version``)."""
 
+STANDARD_GRAVITY_M_S2 = 9.80665
+"""Standard gravity g (m/s²), the one value every module uses (the paper rounds to 9.81)."""
+
 MAX_MAP_ITEMS = 10_000
 """Most base stations, or no-fly zones, a map may hold."""
 

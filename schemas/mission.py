@@ -9,6 +9,7 @@ from pydantic import Field, field_validator, model_validator
 
 from schemas.common import (
     MAX_MAP_ITEMS,
+    STANDARD_GRAVITY_M_S2,
     BusMessage,
     FieldError,
     Identifier,
@@ -163,7 +164,8 @@ class VehicleSpec(StrictModel):
     @property
     def turn_radius_m(self) -> float:
         """Still-air turn radius at the bank limit, v² / (g tan φ_max)."""
-        return self.airspeed_m_s**2 / (9.80665 * math.tan(math.radians(self.bank_limit_deg)))
+        return self.airspeed_m_s**2 / (STANDARD_GRAVITY_M_S2
+                                       * math.tan(math.radians(self.bank_limit_deg)))
 
 
 class PlannerSettings(StrictModel):

@@ -10,7 +10,7 @@ from typing import Any
 from planners.scenarios import default_mission
 from schemas import Telemetry
 from services.bus.session import open_client
-from services.cli.stack_cmd import follow
+from services.follow import follow
 from services.stack import down, up
 
 

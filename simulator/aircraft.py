@@ -26,9 +26,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from planners.longitudinal.limits import Limits
-from planners.longitudinal.lqr import LqrController
-from planners.longitudinal.model import (
+from simulator.control.limits import Limits
+from simulator.control.lqr import LqrController
+from simulator.control.model import (
     CONTROL_PERIOD_S,
     TRIM_AIRSPEED_M_S,
     TRIM_ALTITUDE_M,
@@ -36,7 +36,7 @@ from planners.longitudinal.model import (
     linear_model,
     trim,
 )
-from planners.longitudinal.mpc import MpcController
+from simulator.control.mpc import MpcController
 from simulator.gtm import IALPHA, IH, IQ, ITHETA, ITHRUST, IV, GtmParams, PlantFloat, sensed_state
 from simulator.lateral import LateralParams, LateralState
 from simulator.lateral import derivative as lateral_derivative

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from schemas.common import STANDARD_GRAVITY_M_S2
+
 FT_M = 0.3048
 """One international foot in metres."""
 KT_M_S = 1852.0 / 3600.0
@@ -16,7 +18,7 @@ T0_K = 288.15
 P0_PA = 101_325.0
 LAPSE_K_M = 0.0065
 R_AIR = 287.05287
-G0 = 9.80665
+G0 = STANDARD_GRAVITY_M_S2
 EXPONENT = G0 / (LAPSE_K_M * R_AIR)  # ≈ 5.2559
 
 

@@ -9,8 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-G = 9.80665
-"""Standard gravity (m/s²); the paper rounds to 9.81."""
+from schemas.common import STANDARD_GRAVITY_M_S2 as G
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq
 
-from planners.longitudinal.model import (
+from simulator.atmosphere import FT_M, density_kg_m3
+from simulator.control.model import (
     TRIM_AIRSPEED_M_S,
     TRIM_ALTITUDE_M,
     discretize,
@@ -19,7 +20,6 @@ from planners.longitudinal.model import (
     linearize,
     trim,
 )
-from simulator.atmosphere import FT_M, density_kg_m3
 from simulator.gtm import (
     IALPHA,
     IQ,

@@ -1,4 +1,4 @@
-"""LQR and MPC (planners/longitudinal) on the GTM plant model: the issue's goals as tests."""
+"""LQR and MPC (simulator/control) on the GTM plant model: the issue's goals as tests."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planners.longitudinal.experiments import experiment, metrics, run, scenario
-from planners.longitudinal.limits import Limits
-from planners.longitudinal.lqr import LqrController
-from planners.longitudinal.model import linear_model, trim
-from planners.longitudinal.mpc import MpcController
+from simulator.control.experiments import experiment, metrics, run, scenario
+from simulator.control.limits import Limits
+from simulator.control.lqr import LqrController
+from simulator.control.model import linear_model, trim
+from simulator.control.mpc import MpcController
 from simulator.gtm import GtmParams, PlantFloat, sensed_state
 
 P = GtmParams()

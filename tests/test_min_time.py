@@ -10,10 +10,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from planners.dubins import dubins_to_point
 from planners.heading_lattice import flyable_envelope
 from planners.metrics import mission_metrics
 from planners.min_time import fly_min_time
-from planners.trajectory.skytether_nlp import dubins_to_point
 from schemas.mission import Bounds, WindSpec
 from tests.test_guidance import small
 

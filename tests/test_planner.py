@@ -14,10 +14,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planners.ahp import ahp_weights
+from planners.casadi_model import rk4
 from planners.guidance import GuidanceInfeasible
 from planners.scenarios import generate_map
 from planners.trajectory import MissionPlanner, fly_offline
-from planners.trajectory.model import rk4
 from schemas.mission import (
     Bounds,
     MissionMap,
@@ -105,8 +105,10 @@ def test_target_ringed_by_zones_is_a_clear_error_not_an_incursion():
 def test_solver_failure_falls_back_counted_and_safe():
     """Iteration limit 1: every solve fails; the commands stay defined and the run stays out
     of the zones (shifted solution, then the best constant turn)."""
+    from planners.trajectory.options import NlpOptions, SkytetherOptions
+
     req = small_request(zones=[(235.0, 250.0, 25.0)], time_limit=20.0)
-    planner = MissionPlanner(req, max_iter=1)
+    planner = MissionPlanner(req, SkytetherOptions(nlp=NlpOptions(max_iter=1)))
     run = fly_offline(req, planner=planner)
     assert run.metrics.fallbacks == run.metrics.solves > 0
     assert planner.fallbacks_total == run.metrics.fallbacks
@@ -123,7 +125,8 @@ def test_solver_failure_falls_back_counted_and_safe():
 def test_missions_on_one_map_share_one_built_nlp_and_each_flies_its_own_target():
     """The NLP is built once per map and horizon (issue 4 §1): the target is a parameter, so two
     missions on one map with different targets and starts use one solver and both arrive."""
-    from planners.trajectory.skytether_nlp import nlp_key
+    from planners.trajectory.horizon_nlp import nlp_key
+    from planners.trajectory.options import NlpOptions
 
     a = small_request(zones=[(235.0, 250.0, 25.0)], target=(430.0, 250.0))
     b = small_request(zones=[(235.0, 250.0, 25.0)], target=(420.0, 420.0), start=(60.0, 80.0),
@@ -132,7 +135,9 @@ def test_missions_on_one_map_share_one_built_nlp_and_each_flies_its_own_target()
     pa, pb = MissionPlanner(a), MissionPlanner(b)
     assert pa.horizon.nlp is pb.horizon.nlp  # type: ignore[attr-defined]
     other = small_request(zones=[(235.0, 250.0, 25.0)], wind=WindSpec(speed_m_s=6.0))
-    assert nlp_key(other, 60) != nlp_key(a, 60)  # the wind speed sizes the reachable patch
+    o = NlpOptions()
+    assert nlp_key(other, o) != nlp_key(a, o)  # the wind class sizes the reachable patch
+    assert nlp_key(a, NlpOptions(rate_weight=0.03)) != nlp_key(a, o)  # every option keys it
     for req, planner in ((a, pa), (b, pb)):
         m = fly_offline(req, planner=planner).metrics
         assert m.reached and m.nfz_incursions == 0
@@ -284,11 +289,9 @@ def test_default_mission_via_cli_json():
     assert m["disconnection_time_s"] < m["flight_time_s"]
 
 
-def test_dubins_to_point_closed_forms_and_the_smoothed_table():
-    """The terminal approach term's distance (turn, then straight; a point inside the turning
-    circle goes round the opposite one) and its smoothed B-spline table agree away from the
-    turning circles."""
-    from planners.trajectory.skytether_nlp import dubins_table, dubins_to_point
+def test_dubins_to_point_closed_forms():
+    """Turn, then straight; a point inside the turning circle goes round the opposite one."""
+    from planners.dubins import dubins_to_point
 
     R = 95.0
 
@@ -301,38 +304,16 @@ def test_dubins_to_point_closed_forms_and_the_smoothed_table():
     assert d(0.0, 2 * R) == pytest.approx(math.pi * R)  # a half circle
     assert d(-500.0, 0.0) > 500.0 + math.pi * R  # behind: turn round first
     assert d(0.0, 10.0) > 1.8 * math.pi * R  # abeam inside the circle: a loop
-    table = dubins_table(R, 11.0)  # to come within 11 m of the point
-    for f, left in ((400.0, 30.0), (-300.0, 120.0), (150.0, -250.0), (20.0, 60.0)):
-        assert float(table([f, left])) == pytest.approx(d(f, left) - 11.0, rel=0.03, abs=3.0)
-    # the smoothing blurs the loops on either side into the short straight-ahead wedge: within
-    # ~50 m of the aircraft the table overestimates (the horizon's arrival indicator decides)
-    assert float(table([60.0, 0.0])) == pytest.approx(49.0, abs=4.0)
-
-
-def test_approach_excess_prices_what_the_turn_radius_and_the_wind_add():
-    """Heading at the target the wind-corrected Dubins time equals the heading-free time; with
-    the target abeam, inside the downwind turn, the excess is most of a loop."""
-    from planners.trajectory import skytether_nlp as sn
-
-    q, t, w = ca.SX.sym("q", 4), ca.SX.sym("t", 2), ca.SX.sym("w", 2)
-    R = 95.4
-    free = sn.intercept_time(q, t, w, V, R, 11.0, False)
-    f = ca.Function("f", [q, t, w], [sn.intercept_time(q, t, w, V, R, 11.0, True, free) - free,
-                                     free])
-    wind = (5.0, 5.0 * math.sqrt(3.0))  # 10 m/s towards 60°
-    ex, tf = (float(a) for a in f([950.0, 100.0, math.radians(90.0), 0.0], [950.0, 250.0], wind))
-    assert ex < 0.1 * tf  # the ground track curves a little (crab): not a turn
-    ex_calm, tf_calm = (float(a) for a in f([0.0, 0.0, 0.0, 0.0], [400.0, 0.0], (0.0, 0.0)))
-    assert tf_calm == pytest.approx(389.0 / V, rel=1e-3) and abs(ex_calm) < 0.25  # table: ~4 m
-    ex_abeam, _ = (float(a) for a in f([950.0, 100.0, 0.0, 0.0], [950.0, 250.0], wind))
-    assert ex_abeam > 0.5 * 2 * math.pi * R / V
 
 
 def test_zone_slots_keep_their_zone_while_it_stays_among_the_nearest():
     """The K zone slots are parameters of one built NLP whose warm start carries multipliers per
     slot: a zone keeps its slot while it stays among the K nearest reachable zones, a new zone
     takes a free slot (reported as changed), and empty slots lie far away."""
-    from planners.trajectory.skytether_nlp import FAR, ZONE_SLOTS
+    from planners.trajectory.horizon_nlp import FAR
+    from planners.trajectory.options import NlpOptions
+
+    ZONE_SLOTS = NlpOptions().zone_slots
 
     zones = [(60.0 + 40.0 * i, 130.0 + 240.0 * (i % 2), 12.0) for i in range(11)]
     req = small_request(zones=zones, bounds=SMALL)

@@ -72,22 +72,22 @@ def test_route_from_any_state_ends_at_the_target_and_goes_round_a_zone():
 def test_a_mission_the_warm_start_flies_through_the_wrong_corridor():
     """Seed 3, no wind, Step 1: from t ≈ 3 s the warm-started solves keep a corridor east of a
     zone that both lattice routes pass west of: 30.7 s of disconnection, 16.5 % above the
-    flyable envelope (``ROUTE_CANDIDATE = False``). With the route candidate a solve from the
+    flyable envelope (``RouteOptions(enabled=False)``). With the route candidate a solve from the
     lattice route's guess wins on the NLP's own objective: 27.3 s (+7.5 %)."""
-    import planners.trajectory.skytether_nlp as sn
+    from planners.trajectory.horizon import SkytetherHorizon
 
     m, env, planner = fly_sweep_case(3, 1, windy=False)
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
     horizon = planner.horizon
-    assert isinstance(horizon, sn.SkytetherHorizon)
+    assert isinstance(horizon, SkytetherHorizon)
     assert 1 <= horizon.route_taken <= horizon.route_tried < horizon.solves
 
 
 def test_the_candidate_is_solved_only_while_the_warm_solve_left_half_the_budget():
     """From the default mission's start (far from the target) the first solve has a route
     candidate; with a budget the warm solve has used half of, it has none."""
-    import planners.trajectory.skytether_nlp as sn
     from planners.scenarios import default_mission
+    from planners.trajectory.horizon import SkytetherHorizon
     from planners.trajectory.planner import MissionPlanner
 
     req = default_mission()
@@ -96,7 +96,7 @@ def test_the_candidate_is_solved_only_while_the_warm_solve_left_half_the_budget(
     for budget_s in (req.planner.solve_budget_s, 1e-6):
         planner = MissionPlanner(req)
         horizon = planner.horizon
-        assert isinstance(horizon, sn.SkytetherHorizon)
+        assert isinstance(horizon, SkytetherHorizon)
         horizon.request = horizon.request.model_copy(deep=True)
         horizon.request.planner.solve_budget_s = budget_s  # the built solver keeps its own
         out = planner.plan(start, 0.0)

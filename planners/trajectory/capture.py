@@ -5,9 +5,9 @@ Near the target the receding-horizon NLP is not left to find the arrival disc by
 it, and the next horizons circle it. Instead, within ``capture_from_m`` of the target every
 replan knows a *capture*: roll commands on the planner's node grid, flown by the lateral model
 (eq. 24, 28–29 with the steady wind, RK4), that enter the arrival disc (shrunk by
-``DISC_MARGIN_M``) while keeping out of every inflated zone (eq. 50) and inside the area
-(eq. 49), and its cost J = Σ (W_o1 + W_o2 · o(p)) Δt up to the arrival (eq. 37 in seconds, o the
-outage indicator of eq. 31–33).
+``CaptureOptions.disc_margin_m``) while keeping out of every inflated zone (eq. 50) and inside the
+area (eq. 49), and its cost J = Σ (W_o1 + W_o2 · o(p)) Δt up to the arrival (eq. 37 in seconds,
+o the outage indicator of eq. 31–33).
 
 The candidates, simulated together (vectorised over candidates):
 
@@ -36,29 +36,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planners.escape import AREA_MARGIN_M, ground_turn_radius_max, lateral_params
+from planners.trajectory.options import CaptureOptions
 from planners.trajectory.route_guess import LOOKAHEAD_M, SEARCH_M
 from schemas.mission import MissionRequest, ObjectiveWeights
 from simulator.lateral import G, LateralState
 
 Array = NDArray[np.float64]
 
-DISC_MARGIN_M = 2.0
-"""A capture must come this much inside the arrival radius."""
-ZONE_MARGIN_M = 0.3
-"""... and keep this much beyond r_area + r_uav at every sub-step (the planner's plan check)."""
 SUB_STEPS = 1
 """RK4 steps per node interval (at the 0.25 s node step RK4 is within 1 cm of the simulator's
 0.05 s steps over a 30 s capture; the chosen capture is re-checked at 0.05 s anyway)."""
-GAIN = 2.0
-"""Pursuit gain K_η (rad of bank per rad of track error): saturates beyond 15° of error."""
-HOLDS_S = (2.0, 4.0, 7.0, 10.0)
-"""Go-around hold times."""
-MAX_S = 120.0
-"""A capture must arrive within this."""
-COMMIT_TOL_S = 0.25
-"""The NLP's plan is flown instead of the best capture when its cost (plan, then pursuit) is at
-most this much (W_o1·s + W_o2·s) above the capture's: the NLP's plan is the better judge of
-connectivity, the capture the guarantee of arrival."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +70,9 @@ def capture_from_m(request: MissionRequest) -> float:
 class Capture:
     """The capture candidates of one mission (its map, vehicle, wind and weights)."""
 
-    def __init__(self, request: MissionRequest, weights: ObjectiveWeights, dt: float) -> None:
+    def __init__(self, request: MissionRequest, weights: ObjectiveWeights, dt: float,
+                 options: CaptureOptions | None = None) -> None:
+        self.options = o = options or CaptureOptions()
         self.request = request
         self.w1, self.w2 = weights.w_target, weights.w_connectivity
         self.dt = dt
@@ -91,7 +80,7 @@ class Capture:
         self.wx, self.wy = request.wind.components_m_s
         t = request.target
         self.tx, self.ty = t.x_m, t.y_m
-        self.r_disc = max(1.0, request.planner.arrival_radius_m - DISC_MARGIN_M)
+        self.r_disc = max(1.0, request.planner.arrival_radius_m - o.disc_margin_m)
         self.reach_m = capture_from_m(request)
         self.roam_m = ground_turn_radius_max(request)
         r_uav = request.vehicle.safety_radius_m
@@ -100,7 +89,7 @@ class Capture:
                  < 2.5 * self.reach_m + 200.0]
         self.zx = np.array([z.x_m for z in zones])
         self.zy = np.array([z.y_m for z in zones])
-        self.zr = np.array([z.radius_m + r_uav + ZONE_MARGIN_M for z in zones])
+        self.zr = np.array([z.radius_m + r_uav + o.zone_margin_m for z in zones])
         st = request.map.base_stations
         self.sx = np.array([s.x_m for s in st])
         self.sy = np.array([s.y_m for s in st])
@@ -111,7 +100,7 @@ class Capture:
         lim = self.params.bank_limit_rad
         self.prefixes: list[tuple[str, Array]] = [("pursuit", np.zeros(0))]
         for u, name in ((0.0, "straight"), (lim, "left"), (-lim, "right")):
-            for h in HOLDS_S:
+            for h in o.holds_s:
                 n = round(h / dt)
                 self.prefixes.append((f"{name} {h:g} s, then pursuit", np.full(n, u)))
 
@@ -126,7 +115,7 @@ class Capture:
         prefixes, each continued by pursuit of the target and, with a route, of the route
         (``name`` and ``name + route``); and what became of each ``extra`` one: the cheaper of
         its continuations (None: neither captures safely, or both cost more than the cheapest
-        plus ``COMMIT_TOL_S``)."""
+        plus ``CaptureOptions.commit_tol_s``)."""
         cands: list[tuple[str, Array, bool]] = []
         if standard:
             cands += [(n, c, False) for n, c in self.prefixes]
@@ -174,7 +163,7 @@ class Capture:
         arrive = np.full(K, np.nan)
         cost = np.zeros(K)
         best_cost = math.inf
-        n_max = math.ceil(MAX_S / self.dt)
+        n_max = math.ceil(self.options.max_s / self.dt)
         cmds = np.zeros((K, n_max))
         h = self.dt / SUB_STEPS
         x0b, x1b, y0b, y1b = self.box
@@ -201,7 +190,7 @@ class Capture:
                 track = np.arctan2(v * np.sin(psi) + wy, v * np.cos(psi) + wx)
                 eta = np.arctan2(self.ty - y, self.tx - x) - track
                 eta = (eta + math.pi) % (2 * math.pi) - math.pi
-                cmd = np.clip(GAIN * eta, -lim, lim)
+                cmd = np.clip(self.options.gain * eta, -lim, lim)
                 on = free & follow
                 if on.any():
                     ss = along[on, None] + probe[None, :]
@@ -252,7 +241,7 @@ class Capture:
                 if hit.any():
                     best_cost = min(best_cost, float(cost[hit].min()))
                 # a candidate already dearer than an arrived one plus the tolerance cannot win
-                alive &= cost <= best_cost + COMMIT_TOL_S
+                alive &= cost <= best_cost + self.options.commit_tol_s
                 x, y = nx, ny
                 bad = ((x < x0b) | (x > x1b) | (y < y0b) | (y > y1b)
                        | (np.hypot(x - self.tx, y - self.ty) > roam))
@@ -261,7 +250,7 @@ class Capture:
                 alive &= ~bad
         out: list[CapturePlan | None] = []
         for i, (name, _c, _r) in enumerate(cands):
-            if np.isnan(arrive[i]) or cost[i] > best_cost + COMMIT_TOL_S:
+            if np.isnan(arrive[i]) or cost[i] > best_cost + self.options.commit_tol_s:
                 out.append(None)
                 continue
             n = max(1, math.ceil(arrive[i] / self.dt - 1e-9))
@@ -269,4 +258,4 @@ class Capture:
         return out
 
 
-__all__ = ["COMMIT_TOL_S", "Capture", "CapturePlan", "capture_from_m"]
+__all__ = ["Capture", "CapturePlan", "capture_from_m"]

@@ -17,13 +17,20 @@ from planners.escape import AreaEscape, check_start_escape, lateral_params
 from planners.geofence import Geofence
 from planners.guidance import Guidance, GuidanceInfeasible
 from planners.trajectory.base import BUDGET, Array, HorizonSolution
-from planners.trajectory.capture import COMMIT_TOL_S, Capture
+from planners.trajectory.capture import Capture
 from planners.trajectory.fallback import (
     away_turn_sign,
     inside_area,
     rollout,
     safe_turn,
     zones_clear,
+)
+from planners.trajectory.options import (
+    CheckOptions,
+    GuidanceOptions,
+    PaperOptions,
+    SkytetherOptions,
+    default_options,
 )
 from planners.trajectory.route_guess import pursue
 from schemas.messages import HorizonState, SolveStats
@@ -33,28 +40,6 @@ from simulator.lateral import LateralState
 if TYPE_CHECKING:
     from planners.heading_lattice import HeadingField
 
-GUIDANCE_MARGIN_M = 8.0
-GUIDANCE_MARGIN_PER_WIND_S = 0.25
-"""Guidance clearance grows with the wind (m per m/s): downwind the ground turn radius grows from
-~95 m to ~190 m at 10 m/s, so narrow lattice gaps a point mass can use are not flyable. 0.5 since
-the flyable V prices turns away from the target (1.5 closed diagonal gaps near it; 0 looped once),
-0.25 since the least-time envelope showed time-first flights passing zones near the target wider
-than needed (docs/formulation.md, planner §3)."""
-HEADING_MARGIN_M = 2.0
-"""Clearance of the heading lattice's primitives beyond r_area + r_uav (turn radii are built in,
-so no wind allowance)."""
-CHECK_MARGIN_M = 0.3
-"""A plan is accepted only if its rollout keeps this much beyond r_area + r_uav at every 0.05 s
-sub-step (the chord between sub-steps sags < 0.01 m)."""
-AREA_CHECK_MARGIN_M = 1.0
-"""... and (`skytether` preset) this much inside the area until it arrives (eq. 49)."""
-CONTINUATION_S = 6.0
-"""A route-pursuit continuation must keep out of the zones and inside the area this long."""
-PURSUIT_LOOKAHEADS_M = (50.0, 25.0)
-"""Look-aheads tried for the route-pursuit continuation."""
-CAPTURE_EVERY = 4
-"""Near the target, the standard capture candidates are simulated every this many replans (and
-whenever nothing is committed); the committed capture and the NLP's plan every replan."""
 USABLE: frozenset[str] = frozenset()
 """Non-success statuses whose last iterate would still be used when its rollout clears every
 zone. Empty: an iteration limit is a failure (mid-iterates of the interior point flew worse)."""
@@ -122,45 +107,63 @@ def _lateral(row: Array) -> LateralState:
     return LateralState(float(row[0]), float(row[1]), float(row[2]), float(row[3]))
 
 
-def guidance_for(request: MissionRequest, weights: ObjectiveWeights) -> Guidance:
+def guidance_for(request: MissionRequest, weights: ObjectiveWeights,
+                 options: GuidanceOptions | None = None) -> Guidance:
     """The global guidance (cost-to-go field and route) the ``skytether`` preset steers by, with
     its wind-dependent clearance margin."""
-    margin = GUIDANCE_MARGIN_M + GUIDANCE_MARGIN_PER_WIND_S * request.wind.speed_m_s
-    return Guidance(request, weights, margin_m=margin)
+    g = options or GuidanceOptions()
+    return Guidance(request, weights, margin_m=g.margin_m + g.margin_per_wind_s
+                    * request.wind.speed_m_s)
+
+
+def flyable_field(request: MissionRequest, weights: ObjectiveWeights,
+                  options: GuidanceOptions | None = None, keep_route: bool = False
+                  ) -> HeadingField:
+    """The flyable heading field (V(x, y, θ), planners/heading_lattice.py) the ``skytether``
+    preset prices the terminal heading with."""
+    from planners.heading_lattice import HeadingField
+
+    g = options or GuidanceOptions()
+    return HeadingField(request, weights, margin_m=g.heading_margin_m, keep_route=keep_route)
 
 
 class MissionPlanner:
     """Receding-horizon planner of one mission request (preset ``skytether`` or ``paper``)."""
 
-    def __init__(self, request: MissionRequest, *, max_iter: int | None = None) -> None:
+    def __init__(self, request: MissionRequest,
+                 options: SkytetherOptions | PaperOptions | None = None) -> None:
         self.request = request
+        self.preset = request.planner.preset
+        opts = options if options is not None else default_options(self.preset)
+        if (self.preset == "skytether") != isinstance(opts, SkytetherOptions):
+            raise ValueError(f"options: {type(opts).__name__} is not for preset {self.preset!r}")
+        self.options = opts
         unflyable = check_start_escape(request)
         if unflyable is not None and request.planner.preset == "paper":
             raise GuidanceInfeasible(unflyable)
         w = resolve_weights(request)
         self.weights = (w.w_target, w.w_connectivity)
-        self.preset = request.planner.preset
         self.guidance: Guidance | None = None
         self.field: HeadingField | None = None
         self.horizon: HorizonProblem
-        if self.preset == "paper":
+        if isinstance(opts, PaperOptions):
             from planners.trajectory.paper_nlp import PaperHorizon
 
-            self.horizon = PaperHorizon(request, self.weights, max_iter=max_iter or 150)
+            self.horizon = PaperHorizon(request, self.weights, max_iter=opts.max_iter)
         else:
-            from planners.heading_lattice import HeadingField
-            from planners.trajectory.skytether_nlp import HEADING_FIELD, SkytetherHorizon
+            from planners.trajectory.horizon import SkytetherHorizon
 
-            self.guidance = guidance_for(request, w)
-            self.field = (HeadingField(request, self.guidance.field_weights,
-                                       margin_m=HEADING_MARGIN_M) if HEADING_FIELD else None)
-            self.horizon = SkytetherHorizon(request, self.guidance, self.weights,
-                                            max_iter=max_iter or 60, field=self.field)
+            self.guidance = guidance_for(request, w, opts.guidance)
+            self.field = flyable_field(request, self.guidance.field_weights, opts.guidance)
+            self.horizon = SkytetherHorizon(request, self.guidance, self.weights, self.field,
+                                            opts)
         self.dt_s = self.horizon.dt
         self.fence = Geofence(request) if self.preset == "paper" else None
         self.area = AreaEscape(request) if self.preset == "skytether" else None
         self.field_lateral = lateral_params(request)
-        self.capture = (Capture(request, w, self.dt_s) if self.preset == "skytether" else None)
+        self.capture = (Capture(request, w, self.dt_s, opts.capture)
+                        if isinstance(opts, SkytetherOptions) else None)
+        self.check = opts.check if isinstance(opts, SkytetherOptions) else CheckOptions()
         self.commit: tuple[float, Array] | None = None
         """The capture the aircraft flies near the target: (mission time it starts, commands
         on the node grid until arrival)."""
@@ -228,16 +231,16 @@ class MissionPlanner:
         if res is not None and why is None:
             # what the vehicle will fly: the commands rolled out through the simulator's RK4;
             # near the target the way out is a capture, judged below
-            flown, why = self._check(state, res.roll_cmd, res.dt_s, CHECK_MARGIN_M,
-                                     AREA_CHECK_MARGIN_M, way_out=not near)
+            flown, why = self._check(state, res.roll_cmd, res.dt_s, self.check.zone_margin_m,
+                                     self.check.area_margin_m, way_out=not near)
             if why is not None and self.area is not None:
                 # a plan that may not be flown: once more from a guess along the flyable route
                 # (another local solution) before a fallback
                 retry = getattr(self.horizon, "retry_along_route", lambda: None)()
                 if retry is not None and np.all(np.isfinite(retry.roll_cmd)):
                     flown2, why2 = self._check(state, retry.roll_cmd, retry.dt_s,
-                                               CHECK_MARGIN_M, AREA_CHECK_MARGIN_M,
-                                               way_out=not near)
+                                               self.check.zone_margin_m,
+                                               self.check.area_margin_m, way_out=not near)
                     retry.solve_ms += res.solve_ms
                     if why2 is None:
                         res, flown, why = retry, flown2, None
@@ -247,8 +250,8 @@ class MissionPlanner:
                 self.last = out
                 return out
             if res is not None and why is None:  # no capture from here: the far-field rule
-                flown, why = self._check(state, res.roll_cmd, res.dt_s, CHECK_MARGIN_M,
-                                         AREA_CHECK_MARGIN_M)
+                flown, why = self._check(state, res.roll_cmd, res.dt_s,
+                                         self.check.zone_margin_m, self.check.area_margin_m)
         if res is not None and why is None:
             out = self._solved(t_s, res, flown)
         else:
@@ -273,8 +276,9 @@ class MissionPlanner:
                       why: str | None) -> PlanOutcome | None:
         """Near the target (planners/trajectory/capture.py): the NLP's plan if it captures (its
         horizon, then pursuit of the target or of the flyable route) at no more than the best
-        capture's cost plus ``COMMIT_TOL_S``, else the best capture (the committed one among the
-        candidates); None when nothing captures safely from here (the far-field rules apply)."""
+        capture's cost plus ``CaptureOptions.commit_tol_s``, else the best capture (the
+        committed one among the candidates); None when nothing captures safely from here (the
+        far-field rules apply)."""
         assert self.capture is not None
         if res is not None and why is None:
             fine: list[tuple[float, float]] = []
@@ -293,7 +297,8 @@ class MissionPlanner:
             extra.append(("nlp", res.roll_cmd))
         # the standard candidates every CAPTURE_EVERY-th replan (and with nothing committed);
         # in between the committed capture is the bound the NLP's plan must meet
-        full = not extra or extra[0][0] != "committed" or self._capture_calls % CAPTURE_EVERY == 0
+        full = (not extra or extra[0][0] != "committed"
+                or self._capture_calls % self.capture.options.every == 0)
         self._capture_calls += 1
         route = None
         if self.field is not None:
@@ -304,7 +309,7 @@ class MissionPlanner:
         best, named = self.capture.best(state, extra, standard=full, route=route)
         nlp = named.get("nlp")
         if res is not None and nlp is not None and (
-                best is None or nlp.cost_s <= best.cost_s + COMMIT_TOL_S):
+                best is None or nlp.cost_s <= best.cost_s + self.capture.options.commit_tol_s):
             self.commit = (t_s, nlp.cmds)
             self.captures_nlp += 1
             return self._solved(t_s, res, flown)
@@ -439,8 +444,8 @@ class MissionPlanner:
         route = self.field.route_from(end.x_m, end.y_m, track)
         if route is None:
             return None
-        steps = max(n, math.ceil(CONTINUATION_S / self.dt_s))
-        for look in PURSUIT_LOOKAHEADS_M:  # a shorter look-ahead cuts fewer corners
+        steps = max(n, math.ceil(self.check.continuation_s / self.dt_s))
+        for look in self.check.pursuit_lookaheads_m:  # a shorter look-ahead cuts fewer corners
             cmds = pursue(end, route[0], route[1], steps, self.dt_s, self.field_lateral,
                           (wx, wy), lookahead_m=look)
             fine: list[tuple[float, float]] = []

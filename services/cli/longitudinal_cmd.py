@@ -12,7 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from planners.longitudinal.experiments import (
+from services.cli.common import CliError, handles_errors, print_json
+from simulator.atmosphere import FT_M, density_kg_m3
+from simulator.control.experiments import (
     SCENARIOS,
     STEP_THETA_RAD,
     STEP_TIME_S,
@@ -21,15 +23,13 @@ from planners.longitudinal.experiments import (
     experiment,
     metrics,
 )
-from planners.longitudinal.model import (
+from simulator.control.model import (
     CONTROL_PERIOD_S,
     TRIM_AIRSPEED_M_S,
     TRIM_ALTITUDE_M,
     linearize,
     trim,
 )
-from services.cli.common import CliError, handles_errors, print_json
-from simulator.atmosphere import FT_M, density_kg_m3
 from simulator.gtm import GtmParams, design_coefficients
 
 PAPER_FIGURE4 = {

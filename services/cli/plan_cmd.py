@@ -192,10 +192,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.plot:
         route = None
         if req.planner.preset == "skytether":  # the flyable route the terminal cost follows
-            from planners.heading_lattice import HeadingField
-            from planners.trajectory.planner import HEADING_MARGIN_M
+            from planners.trajectory.planner import flyable_field
 
-            route = HeadingField(req, w, margin_m=HEADING_MARGIN_M, keep_route=True).route_xy()
+            route = flyable_field(req, w, keep_route=True).route_xy()
         plot_runs(Path(args.plot), req, [("flown", run, "tab:blue", "-")],
                   f"{req.mission_id}: W_o1={w.w_target:.2f}, W_o2={w.w_connectivity:.2f}, "
                   f"preset {req.planner.preset}", route)

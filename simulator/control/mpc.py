@@ -25,9 +25,9 @@ import daqp
 import numpy as np
 import scipy.linalg
 
-from planners.longitudinal.limits import Limits
-from planners.longitudinal.lqr import steady_state_map
-from planners.longitudinal.model import NXC, LinearModel
+from simulator.control.limits import Limits
+from simulator.control.lqr import steady_state_map
+from simulator.control.model import NXC, LinearModel
 
 MPC_QY = np.diag([1.0 / 0.3**2, 1.0 / math.radians(0.3) ** 2])
 """Output weights Q_y on [V (m/s), θ (rad)]."""

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from planners.longitudinal.limits import Limits, clip_command
-from planners.longitudinal.model import NXC, LinearModel
+from simulator.control.limits import Limits, clip_command
+from simulator.control.model import NXC, LinearModel
 
 
 def bryson(scales: tuple[float, ...]) -> np.ndarray:

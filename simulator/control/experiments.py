@@ -17,16 +17,16 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from planners.longitudinal.limits import Limits
-from planners.longitudinal.lqr import LqrController
-from planners.longitudinal.model import (
+from simulator.control.limits import Limits
+from simulator.control.lqr import LqrController
+from simulator.control.model import (
     CONTROL_PERIOD_S,
     LinearModel,
     TrimPoint,
     linear_model,
     trim,
 )
-from planners.longitudinal.mpc import MpcController
+from simulator.control.mpc import MpcController
 from simulator.gtm import ITHETA, IV, GtmParams, ModelName, PlantFloat, sensed_state
 from simulator.turbulence import DrydenTurbulence, Intensity
 

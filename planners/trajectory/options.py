@@ -1,0 +1,182 @@
+"""The settings of each planner preset: frozen, typed, documented, validated in one place.
+
+A ``MissionPlanner`` takes its preset's options object (the defaults are what the service and
+every command fly); benchmarks and tests that try another setting pass another object, never a
+patched module. The horizon NLP's build cache is keyed by the whole ``NlpOptions`` (plus the
+request's vehicle, horizon and wind class), so no setting can serve a stale NLP. The reasons
+for each default, with their measurements, are in docs/formulation.md (planner §2–4a).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Literal
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(f"{name}: must be positive, got {value!r}")
+
+
+@dataclass(frozen=True)
+class NlpOptions:
+    """The `skytether` horizon NLP (planners/trajectory/horizon_nlp.py): what its build depends
+    on besides the request."""
+
+    node_step_s: float = 0.25
+    """Shooting interval Δ (RK4, φ_cmd held): M = N·Ts / Δ intervals over the paper's horizon."""
+    horizon_factor: float = 1.0
+    """The horizon is this multiple of the request's N·Ts (the paper's 6 s)."""
+    zone_slots: int = 8
+    """No-fly zones the horizon can reach, nearest first, as hard constraints (eq. 50)."""
+    station_slots: int = 16
+    """Stations whose coverage comes nearest the aircraft, in the outage term (eq. 31–33)."""
+    wind_class_m_s: float = 4.0
+    """Built NLPs are shared by wind classes this wide (the horizon's reach sizes the patches)."""
+    patch_spacing_m: float = 20.0
+    """Knot spacing of the position cost-to-go V patch (cubic B-spline, parameters)."""
+    heading_patch_spacing_m: float = 40.0
+    """Knot spacing of the heading-excess H patch (a multiple of the lattice spacing)."""
+    coverage_softness_m: float = 5.0
+    """Softness s of the best-server outage o(p) = Π_i (1 − σ((r_i² − χ_i²)/(2 r_i s)))."""
+    discretisation_margin_m: float = 1.0
+    """Added to r_area + r_uav at the nodes: covers the chord between nodes (< 0.5 m sagitta)."""
+    rate_weight: float = 0.02
+    """Weight of the φ_cmd rate penalty (eq. 36's R) relative to W_o1 + 0.05."""
+    box_margin_m: float = 1.5
+    """The nodes keep this far inside the area (eq. 49, hard until arrival): less than the
+    way-out test's margin (planners/escape.py), more than the plan check's."""
+    turn_room_margin_m: float = 3.0
+    """The last node keeps this beyond the room its turn back towards an edge needs."""
+    turn_room_free_turns: float = 2.0
+    """Within this many (largest ground) turn radii of the target the last node needs no room to
+    turn back: the target is its way out."""
+    arrival_margin_m: float = 4.0
+    """The arrival indicator A switches off this far inside the arrival radius."""
+    arrival_softness_m: float = 2.0
+    """Softness of the arrival indicator (a plan passing near the disc keeps a gradient into it)."""
+    solver: str = "ipopt"
+    """``ipopt``, ``fatrop``, or ``sqpmethod:<qpsol>`` (qpoases, osqp, qrqp); see
+    benchmarks/planner.py."""
+    max_iter: int = 60
+    """IPOPT's iteration cap (an iteration limit is a failure, then a fallback)."""
+    acceptable_iter: int = 1
+    """IPOPT stops at the first iterate within its acceptable tolerance (1e-2): every plan is
+    rollout-checked before it is flown and the next solve polishes it."""
+    sqp_iter: int = 3
+    """Iteration cap of ``sqpmethod``."""
+
+    def __post_init__(self) -> None:
+        for name in ("node_step_s", "horizon_factor", "wind_class_m_s", "patch_spacing_m",
+                     "heading_patch_spacing_m", "coverage_softness_m", "arrival_softness_m"):
+            _positive(name, getattr(self, name))
+        if self.zone_slots < 1 or self.station_slots < 1 or self.max_iter < 1:
+            raise ValueError("zone_slots, station_slots and max_iter: at least 1")
+        if self.solver not in ("ipopt", "fatrop") and not self.solver.startswith("sqpmethod:"):
+            raise ValueError(f"solver: ipopt, fatrop or sqpmethod:<qpsol>, got {self.solver!r}")
+
+    def key(self) -> str:
+        """A stable text of every field (the build cache's key)."""
+        return json.dumps(asdict(self), sort_keys=True)
+
+
+@dataclass(frozen=True)
+class RouteOptions:
+    """The route candidate: a second solve from a guess along the flyable lattice's route (a
+    warm start otherwise stays in the corridor it chose)."""
+
+    enabled: bool = True
+    every: int = 4
+    """Every this many solves ..."""
+    from_turns: float = 4.0
+    """... beyond this many turn radii of the target (where V is the flyable lattice's) ..."""
+    gain: float = 0.05
+    """... kept when its objective is lower by this (s of weighted flight); not when the warm
+    solve used half the solve budget."""
+
+
+@dataclass(frozen=True)
+class GuidanceOptions:
+    """The global guidance the horizon's terminal cost comes from (planners/guidance.py,
+    planners/heading_lattice.py)."""
+
+    margin_m: float = 8.0
+    """Heading-free lattice: edges keep r_area + r_uav + this + ``margin_per_wind_s`` × W."""
+    margin_per_wind_s: float = 0.25
+    """Downwind the ground turn radius grows (95 → 190 m at 10 m/s): gaps a point mass can use
+    are not flyable."""
+    heading_margin_m: float = 2.0
+    """Flyable lattice: primitives keep r_area + r_uav + this (turn radii are built in)."""
+    flyable_from_turns: float = 3.0
+    """Within this many air turn radii of the target V is the heading-free one ..."""
+    flyable_blend_turns: float = 1.0
+    """... blending linearly into the flyable lattice's min_θ V over this many radii further."""
+
+
+@dataclass(frozen=True)
+class CheckOptions:
+    """What a plan must show before it is flown (MissionPlanner._check) and the fallbacks."""
+
+    zone_margin_m: float = 0.3
+    """The rollout (0.05 s sub-steps) keeps this beyond r_area + r_uav."""
+    area_margin_m: float = 1.0
+    """The rollout keeps this inside the area until it arrives."""
+    continuation_s: float = 6.0
+    """A route-pursuit continuation beyond a horizon must keep out of the zones and inside the
+    area this long."""
+    pursuit_lookaheads_m: tuple[float, ...] = (50.0, 25.0)
+    """Look-aheads tried for the route-pursuit continuation."""
+
+
+@dataclass(frozen=True)
+class CaptureOptions:
+    """Target capture (planners/trajectory/capture.py)."""
+
+    every: int = 4
+    """The standard candidates are simulated every this many replans near the target (and
+    whenever nothing is committed); the committed capture and the NLP's plan every replan."""
+    disc_margin_m: float = 2.0
+    """A capture must come this much inside the arrival radius."""
+    zone_margin_m: float = 0.3
+    """... and keep this beyond r_area + r_uav (the plan check's margin)."""
+    gain: float = 2.0
+    """Pursuit gain K_η (rad of bank per rad of track error): saturates beyond 15°."""
+    holds_s: tuple[float, ...] = (2.0, 4.0, 7.0, 10.0)
+    """Go-around hold times."""
+    max_s: float = 120.0
+    """A capture must arrive within this."""
+    commit_tol_s: float = 0.25
+    """The NLP's plan is flown instead of the best capture when its capture costs at most this
+    much more (W_o1·s + W_o2·s)."""
+
+
+@dataclass(frozen=True)
+class SkytetherOptions:
+    """The `skytether` preset."""
+
+    nlp: NlpOptions = field(default_factory=NlpOptions)
+    route: RouteOptions = field(default_factory=RouteOptions)
+    guidance: GuidanceOptions = field(default_factory=GuidanceOptions)
+    check: CheckOptions = field(default_factory=CheckOptions)
+    capture: CaptureOptions = field(default_factory=CaptureOptions)
+
+
+@dataclass(frozen=True)
+class PaperOptions:
+    """The `paper` preset (planners/trajectory/paper_nlp.py)."""
+
+    max_iter: int = 150
+    """IPOPT's iteration cap for the faithful NLP."""
+
+
+PresetOptions = SkytetherOptions | PaperOptions
+PresetName = Literal["skytether", "paper"]
+
+
+def default_options(preset: PresetName) -> PresetOptions:
+    return SkytetherOptions() if preset == "skytether" else PaperOptions()
+
+
+__all__ = ["CaptureOptions", "CheckOptions", "GuidanceOptions", "NlpOptions", "PaperOptions",
+           "PresetOptions", "RouteOptions", "SkytetherOptions", "default_options"]
