@@ -340,3 +340,31 @@ def test_zone_slots_keep_their_zone_while_it_stays_among_the_nearest():
         seen_change += len(changed)
         before = slots
     assert seen_change > ZONE_SLOTS  # zones came and went along the way
+
+
+def test_a_solve_is_skipped_only_while_the_aircraft_is_on_its_plan():
+    """Event-triggered replanning (ReplanOptions.skip_on_plan): on the plan, with enough of it
+    left and far from the target, every other solve is skipped; a drift of 5 m, or a skip just
+    taken, makes the next one due."""
+    from planners.trajectory.options import ReplanOptions, SkytetherOptions
+
+    req = small_request(zones=[(235.0, 250.0, 25.0)], target=(430.0, 450.0), start=(40.0, 60.0),
+                        heading=45.0)
+    planner = MissionPlanner(req, SkytetherOptions(replan=ReplanOptions(skip_on_plan=True)))
+    s = LateralState(req.start.x_m, req.start.y_m, math.radians(45.0))
+    first = planner.plan(s, 0.0)
+    k = 1
+    on = LateralState(*map(float, first.states[k]))
+    assert planner.on_plan(on, first.t0_s + k * first.dt_s)
+    assert not planner.on_plan(on, first.t0_s + k * first.dt_s)  # at most one skip in a row
+    planner.plan(on, first.t0_s + k * first.dt_s)
+    nxt = planner.last
+    assert nxt is not None
+    off = LateralState(float(nxt.states[1][0]) + 5.0, float(nxt.states[1][1]),
+                       float(nxt.states[1][2]), float(nxt.states[1][3]))
+    assert not planner.on_plan(off, nxt.t0_s + nxt.dt_s)
+    run = fly_offline(req, planner=MissionPlanner(
+        req, SkytetherOptions(replan=ReplanOptions(skip_on_plan=True))))
+    m = run.metrics
+    assert m.reached and m.nfz_incursions == 0 and m.outside_area_s == 0.0
+    assert 0 < m.solves < round(m.flight_time_s / req.planner.replan_period_s)

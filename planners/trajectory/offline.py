@@ -2,8 +2,9 @@
 
 The vehicle is integrated with RK4 at ``SIM_STEP_S`` (100 Hz) under the request's steady wind
 (turbulence is not simulated offline); the planner replans every ``planner.replan_period_s``
-from the simulated state. The run ends at arrival (segment test, cannot be overflown) or at
-``planner.time_limit_s``.
+from the simulated state (skipping the solve while the aircraft is on its plan, where the
+preset's ``ReplanOptions`` allow it). The run ends at arrival (segment test, cannot be
+overflown) or at ``planner.time_limit_s``.
 """
 
 from __future__ import annotations
@@ -65,11 +66,13 @@ def fly_offline(request: MissionRequest,
     starts: list[float] = []
     i = 0
     done = False
+    out = None
     while i < n_max and not done:
         t = i * SIM_STEP_S
-        out = planner.plan(s, t)
-        solves.append(out.stats)
-        starts.append(t)
+        if out is None or not planner.on_plan(s, t):
+            out = planner.plan(s, t)
+            solves.append(out.stats)
+            starts.append(t)
         for _ in range(steps_per_plan):
             t = i * SIM_STEP_S
             cmd = out.roll_cmd_rad(t)

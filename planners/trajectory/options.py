@@ -152,6 +152,23 @@ class CaptureOptions:
 
 
 @dataclass(frozen=True)
+class ReplanOptions:
+    """Event-triggered replanning: at a replan instant the solve is skipped (the plan in force
+    stands) while the aircraft is on it and nothing new is known."""
+
+    skip_on_plan: bool = False
+    position_tol_m: float = 1.5
+    """On the plan: within this of the plan's state at this instant ..."""
+    heading_tol_deg: float = 2.0
+    roll_tol_deg: float = 3.0
+    min_horizon_s: float = 4.0
+    """... with at least this much of the plan left ..."""
+    max_skips: int = 1
+    """... and at most this many skips in a row (the plan's age stays within max_skips + 1
+    replan periods)."""
+
+
+@dataclass(frozen=True)
 class SkytetherOptions:
     """The `skytether` preset."""
 
@@ -160,6 +177,7 @@ class SkytetherOptions:
     guidance: GuidanceOptions = field(default_factory=GuidanceOptions)
     check: CheckOptions = field(default_factory=CheckOptions)
     capture: CaptureOptions = field(default_factory=CaptureOptions)
+    replan: ReplanOptions = field(default_factory=ReplanOptions)
 
 
 @dataclass(frozen=True)
@@ -179,4 +197,5 @@ def default_options(preset: PresetName) -> PresetOptions:
 
 
 __all__ = ["CaptureOptions", "CheckOptions", "GuidanceOptions", "NlpOptions", "PaperOptions",
-           "PresetOptions", "RouteOptions", "SkytetherOptions", "default_options"]
+           "PresetOptions", "ReplanOptions", "RouteOptions", "SkytetherOptions",
+           "default_options"]

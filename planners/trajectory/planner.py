@@ -174,6 +174,9 @@ class MissionPlanner:
         self.fallbacks_total = 0
         self.deadline_misses_total = 0
         self.solves = 0
+        self.skipped = 0
+        """Replan instants whose solve was skipped (``on_plan``)."""
+        self._skips = 0
         self.last: PlanOutcome | None = None
         self._first: PlanOutcome | None = None
         if unflyable is not None:
@@ -185,6 +188,30 @@ class MissionPlanner:
             if first.stats.fallback:
                 raise GuidanceInfeasible(unflyable)
             self._first = first
+
+    def on_plan(self, state: LateralState, t_s: float) -> bool:
+        """Whether the solve due at ``t_s`` may be skipped (``ReplanOptions``): the plan in force
+        is a solved one (not a fallback), has ``min_horizon_s`` left, the aircraft is on it
+        within the tolerances, it is not near the target (captures are re-judged every replan),
+        and fewer than ``max_skips`` solves were skipped in a row. A skip is counted."""
+        o = self.options.replan if isinstance(self.options, SkytetherOptions) else None
+        last = self.last
+        if (o is None or not o.skip_on_plan or last is None or last.stats.fallback
+                or self._skips >= o.max_skips or last.end_s - t_s < o.min_horizon_s
+                or (self.capture is not None and self.capture.near(state))):
+            self._skips = 0
+            return False
+        k = (t_s - last.t0_s) / last.dt_s
+        i = min(int(k), last.states.shape[0] - 2)
+        f = k - i
+        ref = (1 - f) * last.states[i] + f * last.states[i + 1]
+        dpsi = (state.psi_rad - ref[2] + math.pi) % (2 * math.pi) - math.pi
+        on = (math.hypot(state.x_m - ref[0], state.y_m - ref[1]) <= o.position_tol_m
+              and abs(dpsi) <= math.radians(o.heading_tol_deg)
+              and abs(state.phi_rad - ref[3]) <= math.radians(o.roll_tol_deg))
+        self._skips = self._skips + 1 if on else 0
+        self.skipped += int(on)
+        return on
 
     def arrived(self, state: LateralState) -> bool:
         t = self.request.target
