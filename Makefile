@@ -37,8 +37,10 @@ browser:
 	@test -x $(CHROMIUM) || { apt-get update && DEBIAN_FRONTEND=noninteractive \
 	  apt-get install -y --no-install-recommends chromium chromium-driver; }
 
+# Four workers on two cores: the end-to-end tests wait on real-time flights more than they compute.
+PYTEST_WORKERS ?= 4
 pytest: $(DEVSTAMP) browser
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --durations=10
 
 test: lint typecheck pytest
 

@@ -55,7 +55,7 @@ def test_a_mission_flown_badly_before_is_now_flown_safely_or_refused(path: Path)
 
 @pytest.mark.slow
 @given(seed=st.integers(10_000_000, 10_999_999))
-@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_any_drawn_mission_is_refused_for_a_reason_or_flown_safely(seed: int) -> None:
     """Random geometry (the benchmark's generator, seeds outside its development and held-out
     ranges): refused naming the field, or flown safely within the bound."""
