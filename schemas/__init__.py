@@ -1,5 +1,7 @@
 """The Skytether contract: pydantic models of every message and file. Imports nothing of ours."""
 
+from pydantic import BaseModel
+
 from schemas.common import SCHEMA_VERSION, FieldError, field_errors, first_error
 from schemas.console import ConsoleCommand, ConsoleReply, FieldProblem
 from schemas.messages import (
@@ -63,7 +65,7 @@ __all__ = [
     "first_error",
 ]
 
-EXPORTED_MODELS = {
+EXPORTED_MODELS: dict[str, type[BaseModel]] = {
     "MissionRequest": MissionRequest,
     "MissionMap": MissionMap,
     "Plan": Plan,

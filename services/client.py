@@ -111,7 +111,7 @@ def submit(session: zenoh.Session, payload: bytes, timeout_s: float = 10.0) -> M
         for reply in session.get(keys.SUBMIT, payload=payload, encoding=JSON, timeout=timeout_s):
             if reply.ok is not None:
                 return decode(payload_bytes(reply.ok.payload), MissionStatus)
-            raise SubmitError(decode(payload_bytes(reply.err.payload), ErrorReply))
+            raise _refused(reply)
         if time.monotonic() > deadline:
             raise TimeoutError("no planner answered the submission (is the stack up?)")
         time.sleep(0.2)  # no planner yet: the router may just have started
@@ -127,7 +127,7 @@ def fetch_record(session: zenoh.Session, mission_id: str, timeout_s: float = 3.0
     for reply in session.get(keys.mission(mission_id), timeout=timeout_s):
         if reply.ok is not None:
             return decode(payload_bytes(reply.ok.payload), MissionRecord)
-        raise SubmitError(decode(payload_bytes(reply.err.payload), ErrorReply))
+        raise _refused(reply)
     raise TimeoutError(f"no planner answered for mission {mission_id!r}")
 
 
@@ -135,5 +135,13 @@ def abort(session: zenoh.Session, mission_id: str, timeout_s: float = 3.0) -> Mi
     for reply in session.get(keys.abort(mission_id), timeout=timeout_s):
         if reply.ok is not None:
             return decode(payload_bytes(reply.ok.payload), MissionStatus)
-        raise SubmitError(decode(payload_bytes(reply.err.payload), ErrorReply))
+        raise _refused(reply)
     raise TimeoutError(f"no planner answered the abort of {mission_id!r}")
+
+
+def _refused(reply: zenoh.Reply) -> SubmitError:
+    """The structured error of an error reply."""
+    err = reply.err
+    if err is None:
+        raise ValueError("a reply with neither a sample nor an error")
+    return SubmitError(decode(payload_bytes(err.payload), ErrorReply))

@@ -17,7 +17,7 @@ from services.cli.common import handles_errors, load_model
 def _validate(args: argparse.Namespace) -> int:
     req = load_model(args.file, MissionRequest)
     w = resolve_weights(req)
-    summary = {
+    summary: dict[str, Any] = {
         "valid": True,
         "mission_id": req.mission_id,
         "stations": len(req.map.base_stations),
