@@ -302,12 +302,13 @@ class HeadingField:
     """V(x, y, θ): the flyable cost-to-go to the target for one request's weights and wind."""
 
     def __init__(self, request: MissionRequest, weights: ObjectiveWeights, *,
-                 spacing_m: float = 10.0, margin_m: float = 4.0, keep_route: bool = False
-                 ) -> None:
+                 spacing_m: float = 10.0, margin_m: float = 4.0, keep_route: bool = False,
+                 bank_fraction: float | None = None) -> None:
         """``keep_route`` also keeps V(x, y, θ_u) itself (for :meth:`value_at`)."""
         self.request = request
         self.weights = weights
-        lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m)
+        lat = build_heading_lattice(request, spacing_m=spacing_m, margin_m=margin_m,
+                                    bank_fraction=bank_fraction)
         self.lattice = lat
         t = request.target
         goals = lat.goal_states(t.x_m, t.y_m, request.planner.arrival_radius_m)

@@ -108,6 +108,8 @@ class GuidanceOptions:
     are not flyable."""
     heading_margin_m: float = 2.0
     """Flyable lattice: primitives keep r_area + r_uav + this (turn radii are built in)."""
+    bank_fraction: float = 0.8
+    """The flyable lattice turns at this fraction of the bank limit (room for the NLP)."""
     flyable_from_turns: float = 3.0
     """Within this many air turn radii of the target V is the heading-free one ..."""
     flyable_blend_turns: float = 1.0

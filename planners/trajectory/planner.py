@@ -124,7 +124,8 @@ def flyable_field(request: MissionRequest, weights: ObjectiveWeights,
     from planners.heading_lattice import HeadingField
 
     g = options or GuidanceOptions()
-    return HeadingField(request, weights, margin_m=g.heading_margin_m, keep_route=keep_route)
+    return HeadingField(request, weights, margin_m=g.heading_margin_m, keep_route=keep_route,
+                        bank_fraction=g.bank_fraction)
 
 
 class MissionPlanner:
