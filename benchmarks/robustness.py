@@ -2,6 +2,7 @@
 
     python benchmarks/robustness.py [--flights 500] [--first 0] [--processes 2] [--json]
                                     [--out DIR] [--worst 10] [--seeds 3,17,...]
+                                    [--set GROUP.FIELD=VALUE ...]
 
 Each seed draws a mission (any area, stations, zone field, start pose, target placement, wind,
 weights or AHP judgment, outage bound), which is either refused at admission (the reason is
@@ -28,12 +29,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 
-def _fly(seed: int) -> dict[str, Any]:
+def _fly(job: tuple[int, list[str]]) -> dict[str, Any]:
     from planners.ahp import resolve_weights
     from planners.guidance import GuidanceInfeasible
     from planners.robustness import judge, random_mission, reference, refusal_failures
     from planners.trajectory import MissionPlanner, fly_offline
+    from planners.trajectory.options import SkytetherOptions, with_overrides
 
+    seed, settings = job
+    options = with_overrides(SkytetherOptions(), settings)
     drawn = random_mission(seed)
     req = drawn.request
     w = resolve_weights(req)
@@ -50,7 +54,7 @@ def _fly(seed: int) -> dict[str, Any]:
     t_ref = time.perf_counter() - t0
     t0 = time.perf_counter()
     try:
-        planner = MissionPlanner(req)
+        planner = MissionPlanner(req, options)
     except GuidanceInfeasible as exc:
         row.update(outcome="refused", reason=str(exc), ref_s=t_ref,
                    fly_s=time.perf_counter() - t0,
@@ -159,6 +163,9 @@ def main() -> int:
     ap.add_argument("--first", type=int, default=0, help="first seed (held-out set: 1000000)")
     ap.add_argument("--seeds", help="comma-separated seeds instead of --first/--flights")
     ap.add_argument("--processes", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], metavar="GROUP.FIELD=VALUE",
+                    help="a skytether planner setting (planners/trajectory/options.py); "
+                         "repeatable")
     ap.add_argument("--worst", type=int, default=10)
     ap.add_argument("--out", default="out/robustness")
     ap.add_argument("--json", action="store_true")
@@ -168,7 +175,8 @@ def main() -> int:
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     with get_context("spawn").Pool(max(1, args.processes)) as pool:
-        for row in tqdm(pool.imap_unordered(_fly, seeds, chunksize=1), total=len(seeds),
+        for row in tqdm(pool.imap_unordered(_fly, [(s, args.set) for s in seeds], chunksize=1),
+                        total=len(seeds),
                         desc="robustness", disable=args.json):
             rows.append(row)
     rows.sort(key=lambda r: r["seed"])

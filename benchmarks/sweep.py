@@ -1,6 +1,7 @@
 """Sweep of the `skytether` preset over seeded maps (issue 4 §6 goals), in parallel processes.
 
     python benchmarks/sweep.py [--maps 20] [--processes 2] [--json] [--out FILE] [--paper-steps 3]
+                               [--set GROUP.FIELD=VALUE ...]
 
 The cases of `skytether reproduce tables` (by default without the slow `paper` preset): the
 default map and ``--maps`` seeded maps × Steps 1–3 × {no wind, 10 m/s at 60°}; ``--paper-steps``
@@ -24,8 +25,9 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def _case(job: tuple[int, str, int]) -> dict[str, Any]:
+def _case(job: tuple[int, str, int, str, list[str]]) -> dict[str, Any]:
     from planners.scenarios import default_mission
+    from planners.trajectory.options import SkytetherOptions, with_overrides
     from schemas.mission import WindSpec
     from services.cli.common import CliError
     from services.cli.plan_cmd import (
@@ -39,7 +41,7 @@ def _case(job: tuple[int, str, int]) -> dict[str, Any]:
         run_mission,
     )
 
-    seed, wname, si, preset = job
+    seed, wname, si, preset, settings = job
     wind = WindSpec() if wname == "no_wind" else PAPER_WIND
     w = STEPS[si]
     req = _with(default_mission(seed), weights=w, wind=wind, preset=preset)
@@ -51,7 +53,8 @@ def _case(job: tuple[int, str, int]) -> dict[str, Any]:
         fly = flyable_envelope_for(req)
     except CliError:  # reported as NaN (not judged) instead of ending the sweep
         fly = None
-    run = run_mission(req, bar=False)
+    run = run_mission(req, bar=False, options=(with_overrides(SkytetherOptions(), settings)
+                                               if preset == "skytether" else None))
     m = run.metrics
     return {
         "seed": seed, "wind": wname, "preset": preset, "step": si + 1, "w_target": w[0],
@@ -74,15 +77,18 @@ def main() -> int:
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--out", help="write every case as JSON here")
+    ap.add_argument("--set", action="append", default=[], metavar="GROUP.FIELD=VALUE",
+                    help="a skytether planner setting (planners/trajectory/options.py), e.g. "
+                         "guidance.bank_fraction=0.95; repeatable")
     ap.add_argument("--paper-steps", default="",
                     help="also fly the `paper` preset at these steps, e.g. 3 or 1,2,3 (slow: "
                          "~1 min per case), for the goal 'better than paper where both arrive'")
     args = ap.parse_args()
     seeds = [DEFAULT_SEED, *[s for s in range(1, args.maps + 2) if s != DEFAULT_SEED][:args.maps]]
     winds = ("no_wind", "wind_10_at_60")
-    jobs = [(s, w, si, "skytether") for s in seeds for w in winds for si in range(3)]
+    jobs = [(s, w, si, "skytether", args.set) for s in seeds for w in winds for si in range(3)]
     paper_steps = [int(x) - 1 for x in args.paper_steps.split(",") if x.strip()]
-    jobs += [(s, w, si, "paper") for s in seeds for w in winds for si in paper_steps]
+    jobs += [(s, w, si, "paper", []) for s in seeds for w in winds for si in paper_steps]
     t0 = time.perf_counter()
     with get_context("spawn").Pool(max(1, args.processes)) as pool:
         rows = pool.map(_case, jobs, chunksize=1)

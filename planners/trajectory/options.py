@@ -198,6 +198,37 @@ def default_options(preset: PresetName) -> PresetOptions:
     return SkytetherOptions() if preset == "skytether" else PaperOptions()
 
 
+def with_overrides(options: SkytetherOptions, settings: list[str]) -> SkytetherOptions:
+    """``options`` with ``group.field=value`` settings applied (benchmark flags such as
+    ``--set guidance.bank_fraction=0.95``); values are parsed as the field's type (a tuple as
+    comma-separated numbers)."""
+    import dataclasses
+
+    for item in settings:
+        path, sep, text = item.partition("=")
+        group, dot, name = path.strip().partition(".")
+        if not sep or not dot or group not in {f.name for f in dataclasses.fields(options)}:
+            raise ValueError(f"--set: expected GROUP.FIELD=VALUE, got {item!r}")
+        sub = getattr(options, group)
+        kinds = {f.name: f.type for f in dataclasses.fields(sub)}
+        if name not in kinds:
+            raise ValueError(f"--set: {group} has no setting {name!r} ({', '.join(kinds)})")
+        kind = str(kinds[name])
+        value: object
+        if kind.startswith("tuple"):
+            value = tuple(float(v) for v in text.split(","))
+        elif kind == "bool":
+            value = text.strip().lower() in ("1", "true", "yes", "on")
+        elif kind == "int":
+            value = int(text)
+        elif kind == "float":
+            value = float(text)
+        else:
+            value = text.strip()
+        options = dataclasses.replace(options, **{group: dataclasses.replace(sub, **{name: value})})
+    return options
+
+
 __all__ = ["CaptureOptions", "CheckOptions", "GuidanceOptions", "NlpOptions", "PaperOptions",
            "PresetOptions", "ReplanOptions", "RouteOptions", "SkytetherOptions",
-           "default_options"]
+           "default_options", "with_overrides"]

@@ -18,6 +18,7 @@ from planners.ahp import resolve_weights
 from planners.guidance import Envelope, GuidanceInfeasible, lower_envelope
 from planners.scenarios import DEFAULT_SEED, default_mission
 from planners.trajectory import MissionPlanner, OfflineRun, fly_offline
+from planners.trajectory.options import PresetOptions
 from schemas.mission import AhpJudgment, MissionRequest, ObjectiveWeights, WindSpec
 from services.cli.common import CliError, describe, handles_errors, load_model, print_json
 
@@ -91,13 +92,15 @@ def request_from_args(args: argparse.Namespace) -> MissionRequest:
 
 
 # -- running ----------------------------------------------------------------------------------
-def run_mission(req: MissionRequest, *, bar: bool = True, desc: str = "flying") -> OfflineRun:
-    """Fly one mission with a tqdm bar over the distance to the target."""
+def run_mission(req: MissionRequest, *, bar: bool = True, desc: str = "flying",
+                options: PresetOptions | None = None) -> OfflineRun:
+    """Fly one mission with a tqdm bar over the distance to the target (the preset's default
+    options unless ``options``)."""
     from tqdm import tqdm
 
     d0 = math.hypot(req.target.x_m - req.start.x_m, req.target.y_m - req.start.y_m)
     try:
-        planner = MissionPlanner(req)
+        planner = MissionPlanner(req, options)
     except GuidanceInfeasible as exc:
         raise CliError(str(exc)) from None
     with tqdm(total=round(d0), desc=desc, unit="m", disable=not bar, leave=False) as pbar:
