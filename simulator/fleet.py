@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import daqp
 import numpy as np
@@ -68,6 +68,7 @@ EPS_S = 1e-12
 """A step's remainder, or the time to the next control instant, below which it is zero (as in
 ``Aircraft.step``)."""
 MPC, LQR = 0, 1
+_Key = TypeVar("_Key", bound=Hashable)
 
 _ROWS: dict[str, tuple[tuple[int, ...], type]] = {
     # dynamic state
@@ -245,6 +246,17 @@ class _Design:
     LQR: the gain ``K`` and the steady-state map ``ss``."""
 
 
+@dataclass(eq=False)
+class PreparedAircraft:
+    """An aircraft built by ``Fleet.prepare`` and not yet in the fleet."""
+
+    fleet: Fleet
+    columns: dict[str, np.ndarray]
+    qp: Any
+    rng: np.random.Generator | None
+    used: bool = False
+
+
 class Fleet:
     """N aircraft with ``Aircraft``'s physics and onboard control, stepped in one call."""
 
@@ -327,11 +339,11 @@ class Fleet:
         self._design_index[key] = len(self._designs) - 1
         return len(self._designs) - 1
 
-    def add(self, key: Hashable, spec: AircraftSpec | None = None) -> None:
-        """A new aircraft at ``spec.start``, trimmed straight and level (as ``Aircraft``)."""
+    def prepare(self, spec: AircraftSpec | None = None) -> PreparedAircraft:
+        """Everything slow about a new aircraft (its design point's trim, linearisation and
+        controller, its DAQP workspace, its Dryden filters), without touching the fleet's
+        arrays: a caller may prepare in one thread while another steps the fleet."""
         spec = spec or AircraftSpec()
-        if key in self._slot:
-            raise ValueError(f"aircraft {key!r} is already in the fleet")
         if spec.controller not in ("mpc", "lqr"):
             raise ValueError(f"controller: {spec.controller!r} is not mpc or lqr")
         s = self.settings
@@ -342,54 +354,70 @@ class Fleet:
         lin, alphas = _design(s.params, s.dt_s, gtm_v, h0)
         kind = MPC if spec.controller == "mpc" else LQR
         di = self._design_for(kind, gtm_v, h0)
-        if self._n == self._cap:
-            self._grow(2 * self._cap)
-        i = self._n
-        a = self._a
-        for arr in a.values():
-            arr[..., i] = 0
-        tp = lin.trim
-        st = spec.start
-        a["x"][:6, i] = tp.x
-        a["x"][6:, i] = (st.x_m, st.y_m, st.psi_rad, st.phi_rad)
-        a["u"][:, i] = tp.u
-        a["refs"][:, i] = (gtm_v, float(tp.x[3]))
-        a["alt_ref"][i] = spec.altitude_m
-        a["sq"][i], a["scale"][i], a["gtm_v"][i], a["h0"][i] = sq, scale, gtm_v, h0
-        a["alt0"][i] = spec.altitude_m
-        a["wind"][:, i] = (float(spec.wind[0]), float(spec.wind[1]))
-        a["tau"][i], a["bank"][i] = lat.roll_time_constant_s, lat.bank_limit_rad
-        a["design"][i], a["kind"][i] = di, kind
-        a["x_trim"][:, i] = lin.x_trim
-        a["u_trim"][:, i] = lin.u_trim
-        a["y_trim"][:, i] = lin.C @ lin.x_trim
-        a["alpha_tab"][:, i] = alphas
-        a["alpha_slope"][:, i] = np.diff(alphas) / np.diff(BANK_TABLE_RAD)
-        self._qp[i] = None
-        if kind == MPC:
+        col: dict[str, np.ndarray] = {
+            name: np.zeros(shape, dtype=dtype) for name, (shape, dtype) in _ROWS.items()
+        }
+        tp, st = lin.trim, spec.start
+        col["x"][:6] = tp.x
+        col["x"][6:] = (st.x_m, st.y_m, st.psi_rad, st.phi_rad)
+        col["u"][:] = tp.u
+        col["refs"][:] = (gtm_v, float(tp.x[3]))
+        col["alt_ref"][...] = col["alt0"][...] = spec.altitude_m
+        col["sq"][...], col["scale"][...], col["gtm_v"][...] = sq, scale, gtm_v
+        col["h0"][...] = h0
+        col["wind"][:] = (float(spec.wind[0]), float(spec.wind[1]))
+        col["tau"][...], col["bank"][...] = lat.roll_time_constant_s, lat.bank_limit_rad
+        col["design"][...], col["kind"][...] = di, kind
+        col["x_trim"][:] = lin.x_trim
+        col["u_trim"][:] = lin.u_trim
+        col["y_trim"][:] = lin.C @ lin.x_trim
+        col["alpha_tab"][:] = alphas
+        col["alpha_slope"][:] = np.diff(alphas) / np.diff(BANK_TABLE_RAD)
+        qp = None
+        if kind == MPC:  # a workspace of its own, set up as MpcController.reset(trim input)
             tmpl = self._designs[di].mpc
             assert tmpl is not None
             qp = daqp.Model()
             qp.setup(tmpl._H.copy(), np.zeros(tmpl._nm), tmpl._A.copy(), tmpl._up.copy(),
                      tmpl._lo.copy(), tmpl._sense.copy())  # fmt: skip
-            self._qp[i] = qp
-        self._rng[i] = None
+        rng = None
         if spec.turbulence is not None:
             turb = DrydenTurbulence(
                 spec.turbulence, max(spec.altitude_m, 3.0), lat.airspeed_m_s, s.dt_s * sq,
                 spec.seed,
             )  # fmt: skip
-            fu, fw = turb._u, turb._w
-            a["turbulent"][i] = True
-            a["xu"][i] = fu.x[0]
-            a["xw"][:, i] = fw.x
-            a["fu"][:, i] = (fu.phi[0, 0], fu.chol[0, 0], fu.c[0])
-            a["fw"][:, i] = np.concatenate([fw.phi.ravel(), fw.chol.ravel(), fw.c])
-            self._rng[i] = rng = turb._rng
-            a["noise"][:, i] = rng.standard_normal(3 * NOISE_BLOCK)
+            fu, fw = turb._u, turb._w  # the filters with their stationary start drawn
+            col["turbulent"][...] = True
+            col["xu"][...] = fu.x[0]
+            col["xw"][:] = fw.x
+            col["fu"][:] = (fu.phi[0, 0], fu.chol[0, 0], fu.c[0])
+            col["fw"][:] = np.concatenate([fw.phi.ravel(), fw.chol.ravel(), fw.c])
+            rng = turb._rng
+            col["noise"][:] = rng.standard_normal(3 * NOISE_BLOCK)
+        return PreparedAircraft(self, col, qp, rng)
+
+    def insert(self, key: Hashable, prepared: PreparedAircraft) -> None:
+        """Put a prepared aircraft into the fleet under ``key`` (cheap; once per preparation)."""
+        if prepared.fleet is not self or prepared.used:
+            raise ValueError("prepared: made by another fleet, or inserted already")
+        if key in self._slot:
+            raise ValueError(f"aircraft {key!r} is already in the fleet")
+        if self._n == self._cap:
+            self._grow(2 * self._cap)
+        i = self._n
+        for name, arr in self._a.items():
+            arr[..., i] = prepared.columns[name]
+        self._qp[i], self._rng[i] = prepared.qp, prepared.rng
         self._keys[i] = key
         self._slot[key] = i
         self._n += 1
+        prepared.used = True
+
+    def add(self, key: Hashable, spec: AircraftSpec | None = None) -> None:
+        """A new aircraft at ``spec.start``, trimmed straight and level (as ``Aircraft``)."""
+        if key in self._slot:
+            raise ValueError(f"aircraft {key!r} is already in the fleet")
+        self.insert(key, self.prepare(spec))
 
     def remove(self, key: Hashable) -> None:
         """The aircraft leaves the fleet (its mission ended); unknown keys raise KeyError."""
@@ -417,7 +445,7 @@ class Fleet:
             slots = [self._slot[key] for key in keys]
         return slots
 
-    def step(self, commands: Mapping[Hashable, float], dt_s: float) -> None:
+    def step(self, commands: Mapping[_Key, float], dt_s: float) -> None:
         """Advance the aircraft in ``commands`` (key → roll command φ_cmd, rad, held) by dt_s
         vehicle seconds, as ``Aircraft.step`` does each; the others stay where they are."""
         if dt_s <= 0.0:

@@ -28,7 +28,8 @@ from schemas import TERMINAL_STATES, MissionRecord, MissionRequest, MissionStatu
 from services.bus import keys
 from services.bus.codec import JSON, BadMessage, decode, decode_sample, encode, payload_bytes
 from services.gcwatch import watch_gc
-from services.vehicle.models import FlownAircraft, make_aircraft
+from services.vehicle.fleet import VehicleFleet, make_fleet
+from services.vehicle.models import FlownAircraft
 
 log = logging.getLogger("skytether.vehicle")
 BUILD_LOCK = threading.Lock()
@@ -73,12 +74,15 @@ class VehicleService:
         speed: float = 1.0,
         model: str = "gtm",
         controller: str = "mpc",
+        fleet: VehicleFleet | None = None,
     ) -> None:
         self.session = session
         self.instance = instance
         self.speed = speed
         self.model = model
         self.controller = controller
+        self.fleet = fleet if fleet is not None else make_fleet(model, controller)
+        """Every mission's aircraft, stepped in one call per tick."""
         self.lock = threading.RLock()
         self.vehicles: dict[str, SimVehicle] = {}
         self.counters = {
@@ -152,7 +156,7 @@ class VehicleService:
         if record.status.state in TERMINAL_STATES:
             return
         with BUILD_LOCK:  # CasADi (trim, linearisation) is not thread-safe
-            aircraft = make_aircraft(record.request, self.model, self.controller)
+            built = self.fleet.build(record.request)
         # the publisher exists before the aircraft ticks, so no sample (seq 0 on) is dropped
         publisher = self.session.declare_publisher(
             keys.telemetry(record.request.vehicle_id), encoding=JSON
@@ -161,6 +165,7 @@ class VehicleService:
             if mission_id in self.vehicles:
                 publisher.undeclare()
                 return
+            aircraft = self.fleet.add(mission_id, built)
             self._publishers[mission_id] = publisher
             self.vehicles[mission_id] = SimVehicle(
                 request=record.request, aircraft=aircraft, geofence=Geofence(record.request)
@@ -205,11 +210,14 @@ class VehicleService:
     def _tick(self) -> None:
         with self.lock:
             items = list(self.vehicles.items())
+        flying: list[tuple[str, SimVehicle]] = []
+        commands: dict[str, float] = {}
         for mid, v in items:
             if v.finished:
                 self._publish(mid, v, final=True)
                 with self.lock:
                     self.vehicles.pop(mid, None)
+                self.fleet.remove(mid)
                 pub = self._publishers.pop(mid, None)
                 if pub is not None:
                     pub.undeclare()
@@ -225,7 +233,10 @@ class VehicleService:
             if v.arrived:
                 self._publish(mid, v)
                 continue
-            self._fly(v, plan)
+            commands[mid] = self._fly(v, plan)
+            flying.append((mid, v))
+        self.fleet.step(commands, TICK_S)  # every flying aircraft, in one call
+        for mid, v in flying:
             v.t_s = round(v.t_s + TICK_S, 9)
             req = v.request
             s = v.aircraft.lateral
@@ -237,7 +248,8 @@ class VehicleService:
                 v.mode = "done"
             self._publish(mid, v)
 
-    def _fly(self, v: SimVehicle, plan: Plan | None) -> None:
+    def _fly(self, v: SimVehicle, plan: Plan | None) -> float:
+        """The roll command to fly this tick (tracking, loiter or the geofence's)."""
         req = v.request
         state = v.aircraft.lateral
         cmd = None
@@ -264,7 +276,7 @@ class VehicleService:
             mode = "avoid"
             self.counters["avoid_ticks"] += 1
         v.mode = mode
-        v.aircraft.step(cmd, TICK_S)
+        return cmd
 
     def _publish(self, mid: str, v: SimVehicle, final: bool = False) -> None:
         fields = v.aircraft.telemetry_fields()
@@ -276,7 +288,7 @@ class VehicleService:
             t_s=v.t_s,
             connected=connected,
             serving_station=station,
-            mode="done" if (final or v.arrived) else v.mode,  # type: ignore[arg-type]
+            mode="done" if (final or v.arrived) else v.mode,
             plan_sequence=v.plan.sequence if v.plan else None,
             **fields,
         )
