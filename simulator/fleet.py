@@ -69,6 +69,12 @@ EPS_S = 1e-12
 ``Aircraft.step``)."""
 MPC, LQR = 0, 1
 _Key = TypeVar("_Key", bound=Hashable)
+TELEMETRY_FIELDS = (
+    "x_m", "y_m", "heading_deg", "roll_deg", "airspeed_m_s", "alpha_deg", "pitch_deg",
+    "pitch_rate_deg_s", "thrust_n", "elevator_deg", "throttle_pct", "altitude_m", "wind_x_m_s",
+    "wind_y_m_s", "airspeed_ref_m_s", "pitch_ref_deg",
+)  # fmt: skip
+"""``Aircraft.telemetry_fields``'s names, in its order."""
 
 _ROWS: dict[str, tuple[tuple[int, ...], type]] = {
     # dynamic state
@@ -282,6 +288,9 @@ class Fleet:
         self._designs: list[_Design] = []
         self._design_index: dict[tuple[int, float, float], int] = {}
         self._a: dict[str, np.ndarray] = {}
+        self._version = 0
+        """Counts changes of the fleet's state: a read-out snapshot is valid for one version."""
+        self._snap: tuple[int, list[list[float]]] | None = None
         self._grow(max(1, capacity))
 
     # ------------------------------------------------------------------ membership
@@ -311,6 +320,7 @@ class Fleet:
     def _swap(self, i: int, j: int) -> None:
         if i == j:
             return
+        self._version += 1
         for a in self._a.values():
             a[..., [i, j]] = a[..., [j, i]]
         for lst in (self._keys, self._qp, self._rng):
@@ -404,6 +414,7 @@ class Fleet:
             raise ValueError(f"aircraft {key!r} is already in the fleet")
         if self._n == self._cap:
             self._grow(2 * self._cap)
+        self._version += 1
         i = self._n
         for name, arr in self._a.items():
             arr[..., i] = prepared.columns[name]
@@ -411,6 +422,7 @@ class Fleet:
         self._keys[i] = key
         self._slot[key] = i
         self._n += 1
+        self._version += 1
         prepared.used = True
 
     def add(self, key: Hashable, spec: AircraftSpec | None = None) -> None:
@@ -423,12 +435,14 @@ class Fleet:
         """The aircraft leaves the fleet (its mission ended); unknown keys raise KeyError."""
         i = self._slot[key]
         last = self._n - 1
+        self._version += 1
         self._swap(i, last)
         del self._slot[key]
         self._keys[last] = None
         self._qp[last] = None
         self._rng[last] = None
         self._n -= 1
+        self._version += 1
 
     # ------------------------------------------------------------------ the loop
 
@@ -456,6 +470,7 @@ class Fleet:
         k = len(slots)
         if k == 0:
             return
+        self._version += 1
         a = self._a
         cmd = np.empty(k)
         cmd[slots] = [float(c) for c in commands.values()]
@@ -476,6 +491,7 @@ class Fleet:
             self._advance(k, h, phic)
             rem -= h
             clock -= h
+        self._version += 1  # a read-out taken during the step is not kept
 
     def _advance(self, k: int, h: np.ndarray, phic: np.ndarray) -> None:
         """One RK4 step of h_i GTM seconds for slots 0..k−1 (h_i = 0: unchanged): the plant
@@ -721,9 +737,40 @@ class Fleet:
 
     # ------------------------------------------------------------------ read-outs
 
+    def _snapshot(self) -> list[list[float]]:
+        """Every aircraft's telemetry fields (``TELEMETRY_FIELDS``) then ψ, φ in radians, one
+        row per slot, computed for all aircraft at once and kept until the fleet changes."""
+        version = self._version
+        snap = self._snap
+        if snap is not None and snap[0] == version:
+            return snap[1]
+        a, n = self._a, self._n
+        x, u, refs = a["x"][:, :n], a["u"][:, :n], a["refs"][:, :n]
+        sq, lam = a["sq"][:n], a["scale"][:n]
+        deg = 180.0 / math.pi
+        rows = np.empty((len(TELEMETRY_FIELDS) + 2, n))
+        rows[0], rows[1] = x[6], x[7]
+        rows[2], rows[3] = x[8] * deg, x[9] * deg
+        rows[4] = (x[0] - a["gust"][0, :n]) * sq
+        rows[5] = (x[1] - a["gust"][1, :n] / x[0]) * deg
+        rows[6] = x[3] * deg
+        rows[7] = x[2] / sq * deg
+        rows[8] = x[4] * lam**3
+        rows[9] = u[0] * deg
+        rows[10] = 100.0 * u[1]
+        rows[11] = a["alt0"][:n] + (x[5] - a["h0"][:n]) * lam
+        rows[12:14] = a["wind"][:, :n]
+        rows[14] = refs[0] * sq
+        rows[15] = refs[1] * deg
+        rows[16:] = x[8:10]
+        table: list[list[float]] = rows.T.tolist()
+        self._snap = (version, table)
+        return table
+
     def lateral(self, key: Hashable) -> LateralState:
-        x = self._a["x"][:, self._slot[key]]
-        return LateralState(float(x[6]), float(x[7]), float(x[8]), float(x[9]))
+        """The paper's kinematic state [x, y, ψ, φ] (eq. 29) of one aircraft."""
+        row = self._snapshot()[self._slot[key]]
+        return LateralState(row[0], row[1], row[16], row[17])
 
     def longitudinal(self, key: Hashable) -> LongitudinalState:
         """``Aircraft.longitudinal``: the longitudinal figures in vehicle units."""
@@ -747,30 +794,12 @@ class Fleet:
 
     def telemetry_fields(self, key: Hashable) -> dict[str, Any]:
         """``Aircraft.telemetry_fields``: field names of ``schemas.Telemetry`` (degrees)."""
-        lo, s = self.longitudinal(key), self.lateral(key)
-        w = self._a["wind"][:, self._slot[key]]
-        return {
-            "x_m": s.x_m,
-            "y_m": s.y_m,
-            "heading_deg": math.degrees(s.psi_rad),
-            "roll_deg": math.degrees(s.phi_rad),
-            "airspeed_m_s": lo.airspeed_m_s,
-            "alpha_deg": math.degrees(lo.alpha_rad),
-            "pitch_deg": math.degrees(lo.pitch_rad),
-            "pitch_rate_deg_s": math.degrees(lo.pitch_rate_rad_s),
-            "thrust_n": lo.thrust_n,
-            "elevator_deg": math.degrees(lo.elevator_rad),
-            "throttle_pct": 100.0 * lo.throttle,
-            "altitude_m": lo.altitude_m,
-            "wind_x_m_s": float(w[0]),
-            "wind_y_m_s": float(w[1]),
-            "airspeed_ref_m_s": lo.airspeed_ref_m_s,
-            "pitch_ref_deg": math.degrees(lo.pitch_ref_rad),
-        }
+        return dict(zip(TELEMETRY_FIELDS, self._snapshot()[self._slot[key]], strict=False))
 
     def set_altitude_ref(self, key: Hashable, altitude_m: float) -> None:
         """The altitude the autopilot holds from now on (``Aircraft.altitude_ref_m``)."""
         self._a["alt_ref"][self._slot[key]] = float(altitude_m)
+        self._version += 1
 
     def failures(self, key: Hashable) -> int:
         """QP solves of this aircraft's MPC that failed (the last input was kept)."""
