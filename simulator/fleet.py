@@ -40,10 +40,6 @@ from typing import Any, TypeVar
 import daqp
 import numpy as np
 
-from planners.longitudinal.limits import Limits
-from planners.longitudinal.lqr import LqrController
-from planners.longitudinal.model import CONTROL_PERIOD_S, TRIM_ALTITUDE_M
-from planners.longitudinal.mpc import MpcController
 from simulator.aircraft import (
     ALT_INTEGRATE_M,
     ALT_KD,
@@ -57,6 +53,10 @@ from simulator.aircraft import (
     froude_scale,
 )
 from simulator.atmosphere import EXPONENT, LAPSE_K_M, P0_PA, R_AIR, T0_K
+from simulator.control.limits import Limits
+from simulator.control.lqr import LqrController
+from simulator.control.model import CONTROL_PERIOD_S, TRIM_ALTITUDE_M
+from simulator.control.mpc import MpcController
 from simulator.gtm import GtmParams, _coefficients
 from simulator.lateral import G, LateralParams, LateralState
 from simulator.turbulence import DrydenTurbulence, Intensity
