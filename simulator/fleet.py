@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any, TypeVar
 
 import daqp
@@ -263,6 +264,22 @@ class PreparedAircraft:
     used: bool = False
 
 
+@lru_cache(maxsize=32)
+def _controller_design(s: FleetSettings, kind: int, gtm_v: float, h0: float) -> _Design:
+    """The controller matrices at a design point (shared by fleets with the same settings;
+    read only)."""
+    lin, _ = _design(s.params, s.dt_s, gtm_v, h0)
+    if kind == LQR:
+        lqr = LqrController(lin, s.limits)
+        return _Design(None, {"K": lqr.K, "ss": lqr._ss})
+    mpc = MpcController(lin, s.limits, horizon=s.horizon)
+    nm = mpc._nm
+    Gf, Gy = mpc._G[:nm], mpc._G[nm:]
+    step = -np.linalg.solve(mpc._H, Gf)  # ΔU of the unconstrained minimiser
+    W = np.vstack([Gf, Gy, step, mpc._A[:nm] @ step, mpc._A[nm:] @ step])
+    return _Design(mpc, {"W": W, "Kd": mpc._Kd, "ABd": mpc._ABd})
+
+
 class Fleet:
     """N aircraft with ``Aircraft``'s physics and onboard control, stepped in one call."""
 
@@ -333,19 +350,7 @@ class Fleet:
         idx = self._design_index.get(key)
         if idx is not None:
             return idx
-        s = self.settings
-        lin, _ = _design(s.params, s.dt_s, gtm_v, h0)
-        if kind == LQR:
-            lqr = LqrController(lin, s.limits)
-            d = _Design(None, {"K": lqr.K, "ss": lqr._ss})
-        else:
-            mpc = MpcController(lin, s.limits, horizon=s.horizon)
-            nm = mpc._nm
-            Gf, Gy = mpc._G[:nm], mpc._G[nm:]
-            step = -np.linalg.solve(mpc._H, Gf)  # ΔU of the unconstrained minimiser
-            W = np.vstack([Gf, Gy, step, mpc._A[:nm] @ step, mpc._A[nm:] @ step])
-            d = _Design(mpc, {"W": W, "Kd": mpc._Kd, "ABd": mpc._ABd})
-        self._designs.append(d)
+        self._designs.append(_controller_design(self.settings, kind, gtm_v, h0))
         self._design_index[key] = len(self._designs) - 1
         return len(self._designs) - 1
 

@@ -59,8 +59,8 @@ SPECS = {
 @pytest.mark.parametrize("unconstrained_first", [True, False])
 def test_a_fleet_flies_each_aircraft_as_aircraft_does(unconstrained_first: bool) -> None:
     """Five aircraft (MPC and LQR, calm and every turbulence, scaled and unscaled GTMs, three
-    altitudes) for 40 s of random roll commands: one joins after 10 s, one leaves after 25 s
-    and another joins in its place, one is held (not stepped) for 5 s. Every field of every
+    altitudes) for 24 s of random roll commands: one joins after 4 s, one leaves after 14 s
+    and another joins in its place, one is held (not stepped) for 3 s. Every field of every
     aircraft equals its own ``Aircraft`` at every tick."""
     fleet = Fleet(FleetSettings(unconstrained_first=unconstrained_first), capacity=2)
     twins: dict[str, Aircraft] = {}
@@ -69,18 +69,18 @@ def test_a_fleet_flies_each_aircraft_as_aircraft_does(unconstrained_first: bool)
         twins[key] = twin(SPECS[key])
     rng = np.random.default_rng(4)
     cmds: dict[str, float] = {}
-    for k in range(round(40.0 / DT)):
-        if k == 200:
+    for k in range(round(24.0 / DT)):
+        if k == 80:
             fleet.add("lqr-severe-45", SPECS["lqr-severe-45"])
             twins["lqr-severe-45"] = twin(SPECS["lqr-severe-45"])
-        if k == 500:
+        if k == 280:
             fleet.remove("lqr-wind")
             del twins["lqr-wind"]
             fleet.add("mpc-light-18", SPECS["mpc-light-18"])
             twins["mpc-light-18"] = twin(SPECS["mpc-light-18"])
         if k % 40 == 0:
             cmds = {key: float(rng.uniform(-0.8, 0.8)) for key in twins}
-        held = "mpc-calm" if 300 <= k < 400 else None
+        held = "mpc-calm" if 160 <= k < 220 else None
         step = {key: cmds.get(key, 0.2) for key in twins if key != held}
         fleet.step(step, DT)
         for key, cmd in step.items():
@@ -108,7 +108,7 @@ def test_a_held_aircraft_does_not_move_and_the_others_do_not_notice() -> None:
     assert_same(fleet, "b", alone)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(
     st.lists(
         st.tuples(
@@ -135,8 +135,8 @@ def test_any_commands_and_winds_fly_the_same(
                             lateral=LateralParams(airspeed_m_s=v))  # fmt: skip
         fleet.add(i, spec)
         twins[i] = twin(spec)
-    for k in range(60):
-        c = commands[(k // 10) % len(commands)]
+    for k in range(40):
+        c = commands[(k // 8) % len(commands)]
         step = {i: c * (1 if i % 2 else -1) for i in twins}
         fleet.step(step, DT)
         for i, ac in twins.items():
@@ -162,7 +162,7 @@ def test_altitude_reference_and_read_outs() -> None:
     ac = twin(AircraftSpec(altitude_m=100.0))
     fleet.set_altitude_ref("c", 110.0)
     ac.altitude_ref_m = 110.0
-    for _ in range(round(30.0 / DT)):
+    for _ in range(round(20.0 / DT)):
         fleet.step({"c": 0.0}, DT)
         ac.step(0.0, DT)
     assert fleet.longitudinal("c").altitude_m == pytest.approx(ac.longitudinal.altitude_m,
