@@ -18,6 +18,13 @@ STANDARD_GRAVITY_M_S2 = 9.80665
 MAX_MAP_ITEMS = 10_000
 """Most base stations, or no-fly zones, a map may hold."""
 
+PLAN_STALE_S = 1.0
+"""A vehicle flies a plan for this long (mission time) after its ``valid_from_s``; with no
+fresher plan it loiters (the audit counts a longer gap between plans as a violation)."""
+
+MAX_REPLAN_PERIOD_S = PLAN_STALE_S / 2
+"""The longest replan period: a plan that arrives one period late is still fresh."""
+
 IDENTIFIER_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
 """Mission, vehicle and item ids: safe inside a Zenoh key expression (no ``/ * $ ? #``)."""
 

@@ -91,10 +91,7 @@ class Telemetry(BusMessage):
     pitch_ref_deg: float | None = None
 
 
-class ErrorReply(BusMessage):
-    """A structured error: ``code`` is stable, ``field`` the dotted path of the bad field."""
-
-    code: Literal[
+ErrorCode = Literal[
         "invalid_json",
         "invalid_request",
         "schema_version",
@@ -108,6 +105,13 @@ class ErrorReply(BusMessage):
         "export_failed",
         "unauthorized",
     ]
+"""The stable error codes of the contract (docs/bus.md)."""
+
+
+class ErrorReply(BusMessage):
+    """A structured error: ``code`` is stable, ``field`` the dotted path of the bad field."""
+
+    code: ErrorCode
     message: str
     field: str | None = None
     mission_id: str | None = None

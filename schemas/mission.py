@@ -9,6 +9,7 @@ from pydantic import Field, field_validator, model_validator
 
 from schemas.common import (
     MAX_MAP_ITEMS,
+    MAX_REPLAN_PERIOD_S,
     STANDARD_GRAVITY_M_S2,
     BusMessage,
     FieldError,
@@ -17,6 +18,49 @@ from schemas.common import (
     PositiveLength,
     StrictModel,
 )
+
+# The flyable envelope of the simulated airframe (simulator/aircraft.py: the GTM T-2 within its
+# aerodynamic fits, Froude-scaled outside them), mirrored here because the contract imports
+# nothing of ours; tests/test_schemas.py checks every figure against the GTM model's trim.
+GTM_FIT_AIRSPEED_M_S = (30.0, 60.0)
+"""Airspeeds at which the T-2's polynomial fits hold at its own scale; the simulator flies any
+other cruise airspeed with the T-2 Froude-scaled to cruise at ``GTM_TRIM_AIRSPEED_M_S``."""
+GTM_TRIM_AIRSPEED_M_S = 80.0 * 1852.0 / 3600.0
+"""The GTM's trim airspeed, 80 kt."""
+PAPER_AIRSPEED_M_S = 23.15
+"""The paper's cruise airspeed: the T-2 Froude-scaled by λ = (23.15 / 41.156)² = 0.316, the
+smallest airframe of the family the project flies."""
+AIRSPEED_MIN_M_S = GTM_FIT_AIRSPEED_M_S[0] * PAPER_AIRSPEED_M_S / GTM_TRIM_AIRSPEED_M_S
+"""16.9 m/s: the fits' lower airspeed at the paper airframe's scale (speeds scale by √λ)."""
+AIRSPEED_MAX_M_S = GTM_FIT_AIRSPEED_M_S[1]
+"""60 m/s: the fits' upper airspeed at the T-2's own scale."""
+GTM_FIT_ALPHA_MAX_DEG = 15.0
+"""The fits hold up to this angle of attack."""
+GTM_ALPHA_MAX_AIRSPEED_M_S = 25.58
+"""The T-2's level-flight airspeed at α = 15° at ``ENVELOPE_ALTITUDE_M`` (its trim, to 0.01 m/s):
+a level turn at bank φ, altitude h and airspeed V stays within the fits when
+V² cos φ ρ(h) ≥ 25.58² ρ(243.84 m) (the lift coefficient grows as n / (ρ V²), n = 1/cos φ)."""
+ENVELOPE_ALTITUDE_M = 243.84
+
+
+def _isa_density_ratio(altitude_m: float) -> float:
+    """ρ(h) / ρ(0) of the International Standard Atmosphere (troposphere)."""
+    return float((1.0 - 0.0065 * altitude_m / 288.15) ** (9.80665 / (0.0065 * 287.05287) - 1.0))
+
+
+def gtm_airspeed_m_s(airspeed_m_s: float) -> float:
+    """The airspeed the simulated GTM flies in its own units: the cruise airspeed within the
+    fits, else the trim airspeed of the Froude-scaled T-2."""
+    lo, hi = GTM_FIT_AIRSPEED_M_S
+    return airspeed_m_s if lo <= airspeed_m_s <= hi else GTM_TRIM_AIRSPEED_M_S
+
+
+def level_turn_airspeed_min_m_s(bank_deg: float, altitude_m: float) -> float:
+    """The least GTM airspeed (its own units) that holds a level turn at ``bank_deg`` at
+    ``altitude_m`` within the fits' angle of attack (see ``GTM_ALPHA_MAX_AIRSPEED_M_S``)."""
+    ratio = _isa_density_ratio(ENVELOPE_ALTITUDE_M) / (
+        _isa_density_ratio(altitude_m) * math.cos(math.radians(bank_deg)))
+    return GTM_ALPHA_MAX_AIRSPEED_M_S * math.sqrt(ratio)
 
 
 class Bounds(StrictModel):
@@ -155,11 +199,22 @@ class WindSpec(StrictModel):
 class VehicleSpec(StrictModel):
     """Lateral model of the aircraft (paper eq. 24–26, 47–48)."""
 
-    airspeed_m_s: PositiveLength = 23.15
+    airspeed_m_s: PositiveLength = PAPER_AIRSPEED_M_S
     bank_limit_deg: float = Field(default=30.0, gt=0.0, le=60.0)
     roll_time_constant_s: PositiveLength = 0.76
     heading_gain: PositiveLength = 1.0
     safety_radius_m: NonNegative = 5.0
+
+    @field_validator("airspeed_m_s")
+    @classmethod
+    def _flyable_airspeed(cls, v: float) -> float:
+        if not AIRSPEED_MIN_M_S <= v <= AIRSPEED_MAX_M_S:
+            raise ValueError(
+                f"{v:g} m/s is outside the flyable envelope of the simulated airframe, "
+                f"{AIRSPEED_MIN_M_S:.1f}–{AIRSPEED_MAX_M_S:g} m/s (the GTM T-2's aerodynamic "
+                f"fits hold for {GTM_FIT_AIRSPEED_M_S[0]:g}–{GTM_FIT_AIRSPEED_M_S[1]:g} m/s at "
+                f"its own scale, down to {AIRSPEED_MIN_M_S:.1f} m/s at the paper airframe's)")
+        return v
 
     @property
     def turn_radius_m(self) -> float:
@@ -179,6 +234,37 @@ class PlannerSettings(StrictModel):
     time_limit_s: float = Field(default=300.0, gt=0.0, le=36_000.0)
     solve_budget_s: float = Field(default=0.2, gt=0.0, le=10.0)
     max_outage_s: float | None = Field(default=None, gt=0.0)
+
+    @property
+    def horizon_s(self) -> float:
+        """N · Ts, the horizon's length in mission time."""
+        return self.horizon_steps * self.step_s
+
+    @model_validator(mode="after")
+    def _periods(self) -> PlannerSettings:
+        period = self.replan_period_s
+        if period > MAX_REPLAN_PERIOD_S + 1e-12:
+            raise FieldError(
+                "replan_period_s",
+                f"{period:g} s is longer than {MAX_REPLAN_PERIOD_S:g} s: a vehicle loiters on "
+                f"a plan older than {2 * MAX_REPLAN_PERIOD_S:g} s, so a plan one period late "
+                f"must still be fresh")
+        if period < self.step_s - 1e-12:
+            raise FieldError(
+                "replan_period_s",
+                f"{period:g} s is shorter than the horizon's node step step_s = "
+                f"{self.step_s:g} s: a replan would not move the horizon by a node")
+        if period > self.horizon_s + 1e-12:
+            raise FieldError(
+                "replan_period_s",
+                f"{period:g} s is longer than the horizon N·Ts = {self.horizon_s:g} s: the "
+                f"vehicle would run out of plan between replans")
+        if self.solve_budget_s > period + 1e-12:
+            raise FieldError(
+                "solve_budget_s",
+                f"{self.solve_budget_s:g} s is longer than the replan period {period:g} s: a "
+                f"solve that uses its budget would always be late")
+        return self
 
 
 class MissionRequest(BusMessage):
@@ -218,6 +304,19 @@ class MissionRequest(BusMessage):
                 f"start and target are {gap:g} m apart, within the arrival radius "
                 f"{self.planner.arrival_radius_m:g} m"
             )
+        veh = self.vehicle
+        gtm_v = gtm_airspeed_m_s(veh.airspeed_m_s)
+        need = level_turn_airspeed_min_m_s(veh.bank_limit_deg, self.altitude_m)
+        if gtm_v < need:
+            scaled = gtm_v != veh.airspeed_m_s
+            raise FieldError(
+                "altitude_m" if scaled else "vehicle.airspeed_m_s",
+                f"the simulated GTM T-2 ({'Froude-scaled, flying ' if scaled else 'flying '}"
+                f"{gtm_v:.1f} m/s in its own units) cannot hold a level turn at the bank limit "
+                f"{veh.bank_limit_deg:g}° at {self.altitude_m:g} m within its aerodynamic model "
+                f"(α ≤ {GTM_FIT_ALPHA_MAX_DEG:g}°): that needs {need:.1f} m/s; "
+                + ("fly lower or lower the bank limit" if scaled
+                   else "fly faster or lower the bank limit"))
         if self.wind.speed_m_s >= self.vehicle.airspeed_m_s:
             raise FieldError(
                 "wind.speed_m_s",

@@ -123,7 +123,8 @@ def up(
     try:
         wait_for_port(port)
         for i in range(planners):
-            args = ["serve", "planner", "--connect", endpoint, "--instance", f"planner-{i}"]
+            args = ["serve", "planner", "--connect", endpoint, "--instance", f"planner-{i}",
+                    "--speed-prior", str(speed)]
             if workers is not None:
                 args += ["--workers", str(workers)]
             procs.append(spawn("planner", f"planner-{i}", args, log_dir))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import threading
 from pathlib import Path
@@ -16,12 +17,6 @@ from services.follow import follow
 from services.runner import default_instance, run_router, serve_forever
 
 SERVICES = ("planner", "vehicle", "recorder", "exporter", "console")
-MISSIONS_PER_WORKER = 10
-"""Default admission limit per solver worker: on 2 cores one planner with 2 workers flew 20
-missions at the 0.25 s replan period with 0-2 misses in ~5,000 solves (benchmarks/load.py,
-docs/benchmarks.md); past that, `busy` instead of silently late plans."""
-
-
 def _router(args: argparse.Namespace) -> int:
     return run_router(args.listen, args.config)
 
@@ -34,10 +29,7 @@ def _serve(args: argparse.Namespace) -> int:
         if name == "planner":
             from services.planner.service import PlannerService
 
-            limit = args.max_missions
-            if limit is None:
-                limit = MISSIONS_PER_WORKER * args.workers
-            svc = PlannerService(session, instance, workers=args.workers, max_missions=limit)
+            svc = PlannerService(session, instance, planner_config(args))
             svc.start()
             return svc.stop
         if name == "vehicle":
@@ -77,6 +69,28 @@ def _serve(args: argparse.Namespace) -> int:
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
+
+
+def planner_config(args: argparse.Namespace) -> Any:
+    """The planner's typed settings from its command line."""
+    from services.planner.admission import AdmissionSettings
+    from services.planner.service import PlannerConfig
+    from services.planner.workers import PoolSettings
+
+    if args.workers < 1:
+        raise CliError("--workers: at least 1")
+    if args.utilisation is not None and not 0.0 < args.utilisation <= 1.0:
+        raise CliError("--utilisation: a share of a core, in (0, 1]")
+    if args.capacity is not None and args.capacity <= 0.0:
+        raise CliError("--capacity: solver-seconds per second, positive")
+    if args.speed_prior <= 0.0:
+        raise CliError("--speed-prior: positive")
+    admission = AdmissionSettings(workers=args.workers, capacity_s_per_s=args.capacity,
+                                  max_missions=args.max_missions, speed_prior=args.speed_prior)
+    if args.utilisation is not None:
+        admission = dataclasses.replace(admission, utilisation=args.utilisation)
+    return PlannerConfig(pool=PoolSettings(workers=args.workers, max_workers=args.max_workers),
+                         admission=admission)
 
 
 def _start_console(session: zenoh.Session, args: argparse.Namespace, instance: str) -> Any:
@@ -298,12 +312,21 @@ def register(sub: Any) -> None:
     s.add_argument("--config", help="Zenoh config file (json5) for the session")
     s.add_argument("--instance", help="instance name on the bus (default role-host-pid)")
     s.add_argument("--workers", type=int, default=2, help="planner: solver worker processes")
+    s.add_argument("--max-workers", type=int, default=None,
+                   help="planner: most worker processes, extra ones taking new maps' builds "
+                        "(default --workers + 2)")
+    s.add_argument("--capacity", type=float, default=None,
+                   help="planner: solver-seconds per second it may spend before new missions "
+                        "get `busy` (default --workers x --utilisation)")
+    s.add_argument("--utilisation", type=float, default=None,
+                   help="planner: share of a core each worker's solves may use (default 0.5)")
+    s.add_argument("--speed-prior", type=float, default=1.0, dest="speed_prior",
+                   help="planner: vehicle clock speed assumed before telemetry shows it")
     s.add_argument(
         "--max-missions",
         type=int,
         default=None,
-        help=f"planner: missions flown at once before new ones get `busy` (default "
-        f"{MISSIONS_PER_WORKER} per worker)",
+        help="planner: also cap the missions flown at once (default: by cost only)",
     )
     s.add_argument("--speed", type=float, default=1.0, help="vehicle: ×real time")
     s.add_argument(

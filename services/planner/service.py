@@ -5,10 +5,18 @@ telemetry) the owning planner solves the connectivity NLP from the latest teleme
 process and publishes a Plan. All mission state is rebuilt from the bus (the request, the plans,
 the statuses and the telemetry that every planner receives), so any live planner can take a
 mission over when its owner disappears (see ownership.py).
+
+Admission refuses what cannot or should not be flown (validation.py: physics and this planner's
+limits, with the schema's error table) and what this planner cannot afford (admission.py:
+solver-seconds per second against its capacity, ``busy``). Solves are queued by deadline in
+the workers (workers.py); a mission whose replans overrun its budget degrades alone (a longer
+replan period), then fails with the figures. Watchdogs bound every state before flight
+(``Watchdogs``): no mission waits for ever.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import math
@@ -21,7 +29,6 @@ from typing import Any
 
 import zenoh
 
-from planners.escape import check_start_escape
 from planners.guidance import GuidanceInfeasible
 from planners.metrics import mission_metrics
 from schemas import (
@@ -48,15 +55,50 @@ from services.bus.codec import (
 )
 from services.bus.session import connected
 from services.gcwatch import watch_gc
+from services.planner.admission import AdmissionControl, AdmissionSettings, wall_window_s
 from services.planner.ownership import owner, ranking
-from services.planner.workers import SolverPool
+from services.planner.validation import (
+    PlannerLimits,
+    horizon_nodes,
+    physical_error,
+    planned_request,
+)
+from services.planner.workers import PoolSettings, SolverPool
 
 log = logging.getLogger("skytether.planner")
 
-VEHICLE_TIMEOUT_S = 1.5
+@dataclass(frozen=True)
+class Watchdogs:
+    """Bounds on every state of a mission (wall seconds unless stated); past one, the mission
+    ends ``failed`` with the reason."""
+
+    planning_s: float = 30.0
+    """``accepted`` or ``planning`` without a first plan (a new worker starts in ~3 s, the
+    largest planner this planner accepts builds in ~4 s)."""
+    waiting_s: float = 10.0
+    """The vehicle still ``waiting`` (on the ground) this long after its first plan."""
+    first_telemetry_s: float = 20.0
+    """No telemetry at all this long after the first plan."""
+    vehicle_timeout_s: float = 1.5
+    """A flying vehicle silent this long."""
+    plan_stall_mission_s: float = 10.0
+    """Mission seconds of flight without a new plan (its replans keep failing)."""
+    worker_errors: int = 3
+    """Consecutive replans lost to worker errors."""
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Everything a planner service is configured with (typed, passed in)."""
+
+    pool: PoolSettings = field(default_factory=PoolSettings)
+    admission: AdmissionSettings = field(default_factory=AdmissionSettings)
+    limits: PlannerLimits = field(default_factory=PlannerLimits)
+    watchdogs: Watchdogs = field(default_factory=Watchdogs)
+
+
+VEHICLE_TIMEOUT_S = Watchdogs.vehicle_timeout_s
 """Wall seconds without telemetry before a flying mission is declared failed."""
-FIRST_TELEMETRY_TIMEOUT_S = 20.0
-"""Wall seconds after the first plan within which a vehicle must report."""
 RELIABLE = zenoh.CongestionControl.BLOCK
 """Plans and statuses wait for room rather than being dropped under congestion (telemetry,
 fresh 20 times a second, keeps Zenoh's default DROP so a slow subscriber never stalls a flight)."""
@@ -86,6 +128,17 @@ class Mission:
     first_plan_wall: float | None = None
     prepared: bool = False
     last_plan_sent_wall: float = 0.0
+    planned_json: str = ""
+    """The request the workers plan (zones that cannot matter culled, validation.py)."""
+    accepted_wall: float = field(default_factory=time.monotonic)
+    period_s: float = 0.0
+    """The replan period in force (the request's, longer once degraded)."""
+    last_plan_t: float = 0.0
+    """Mission time of the newest plan."""
+    worker_errors: int = 0
+    """Consecutive replans lost to worker errors."""
+    last_error: str = ""
+    flying: bool = False
 
     @property
     def terminal(self) -> bool:
@@ -94,28 +147,38 @@ class Mission:
 
 class PlannerService:
     def __init__(
-        self, session: zenoh.Session, instance: str, *, workers: int = 2, max_missions: int = 10
+        self, session: zenoh.Session, instance: str, config: PlannerConfig | None = None
     ) -> None:
         self.session = session
         self.instance = instance
-        self.max_missions = max_missions
-        self.pool = SolverPool(workers)
+        self.config = config or PlannerConfig()
+        self.admission = AdmissionControl(self.config.admission)
+        """The cost ledger (capacity, admitted and measured cost): admission.py."""
+        self.pool = SolverPool(self.config.pool, load_of=self._reserved)
         self.lock = threading.RLock()
         self.missions: OrderedDict[str, Mission] = OrderedDict()
         self.live: set[str] = {instance}
         self.counters = {
             "submitted": 0,
             "rejected": 0,
+            "busy": 0,
+            "withdrawn": 0,
             "bad_messages": 0,
             "unknown_vehicle_telemetry": 0,
             "deadline_misses": 0,
             "solves": 0,
             "fallbacks": 0,
             "worker_errors": 0,
+            "degraded": 0,
+            "watchdog_failures": 0,
         }
         self._decls: list[Any] = []
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="planner-watchdog", daemon=True)
+
+    def _reserved(self, mission_id: str) -> float:
+        c = self.admission.cost(mission_id)
+        return c.reserved if c is not None else 0.0
 
     # ----------------------------------------------------------------- lifecycle
     def start(self) -> None:
@@ -174,6 +237,8 @@ class PlannerService:
         """Continue a mission whose owner left, from the bus state alone."""
         mid = m.request.mission_id
         log.warning("planner %s takes over mission %s", self.instance, mid)
+        planned = MissionRequest.model_validate_json(m.planned_json or m.request_json)
+        self.admission.adopt(self.admission.quote(planned, horizon_nodes(planned)[0]))
         with self.lock:
             m.in_flight = None
             previous = m.status.planner_id
@@ -205,7 +270,8 @@ class PlannerService:
             key = bad.reply.mission_id or peek_mission_id(raw) or _digest(raw)
             return None, bad.reply, key
         mid = req.mission_id
-        unflyable = check_start_escape(req)  # ~1 ms of pure computation: outside the lock
+        # physics and this planner's limits: a few ms of pure computation, outside the lock
+        refused = physical_error(req, self.config.limits)
         with self.lock:
             if mid in ("submit", "requests"):
                 return (
@@ -229,29 +295,29 @@ class PlannerService:
                     ),
                     mid,
                 )
+            if refused is not None:
+                return None, refused, mid
             mine = owner(mid, self.live) == self.instance
-            if unflyable is not None:
+        planned = planned_request(req, self.config.limits)
+        if mine:
+            quote = self.admission.quote(planned, horizon_nodes(planned)[0])
+            why = self.admission.admit(quote)
+            if why is not None:
+                self.counters["busy"] += 1
                 return (
                     None,
-                    ErrorReply(code="infeasible", field="start", mission_id=mid,
-                               message=unflyable),
+                    ErrorReply(code="busy", mission_id=mid,
+                               message=f"planner {self.instance} is busy: {why}"),
                     mid,
                 )
-            active = sum(
-                1
-                for m in self.missions.values()
-                if not m.terminal and m.status.planner_id == self.instance
-            )
-            if mine and active >= self.max_missions:
+        with self.lock:
+            if mid in self.missions:  # the same submission by get and put at once
+                if mine:
+                    self.admission.release(mid)
                 return (
                     None,
-                    ErrorReply(
-                        code="busy",
-                        mission_id=mid,
-                        message=f"planner {self.instance} is flying {active} "
-                        f"missions (limit {self.max_missions}); "
-                        f"retry later or add a planner",
-                    ),
+                    ErrorReply(code="duplicate_mission", field="mission_id", mission_id=mid,
+                               message=f"mission {mid!r} already exists"),
                     mid,
                 )
             status = MissionStatus(
@@ -261,7 +327,8 @@ class PlannerService:
                 warnings=req.warnings(),
             )
             self.missions[mid] = Mission(
-                request=req, request_json=req.model_dump_json(), status=status
+                request=req, request_json=req.model_dump_json(), status=status,
+                planned_json=planned.model_dump_json(), period_s=req.planner.replan_period_s,
             )
             self._trim()
         return status, None, mid
@@ -276,10 +343,11 @@ class PlannerService:
         with self.lock:
             m = self.missions.get(mission_id)
             order = ranking(mission_id, self.live)
-            if m is None or m.terminal or m.prepared or self.instance not in order[:2]:
+            if (m is None or m.terminal or m.prepared or self.instance not in order[:2]
+                    or order[0] == self.instance):  # the owner builds it on its first solve
                 return
             m.prepared = True
-        self.pool.prepare(mission_id, m.request_json)
+        self.pool.prepare(mission_id, m.planned_json)
 
     def _receive(self, raw: bytes) -> tuple[MissionStatus | None, ErrorReply | None] | None:
         """A submission by get or put: registered everywhere, answered by its owner only.
@@ -303,6 +371,10 @@ class PlannerService:
         status, error = answer
         if error is not None:
             query.reply_err(encode(error), encoding=JSON)
+            if error.code == "busy" and error.mission_id:  # the other planners forget it
+                rej = MissionStatus(mission_id=error.mission_id, state="rejected",
+                                    reason=error.message, error=error, planner_id=self.instance)
+                self.session.put(keys.status(error.mission_id), encode(rej), encoding=JSON)
             return
         assert status is not None
         query.reply(keys.SUBMIT, encode(status), encoding=JSON)
@@ -433,6 +505,8 @@ class PlannerService:
             if owner(tel.mission_id, self.live) != self.instance:
                 return
             req = m.request
+            if tel.mode != "waiting":
+                self.admission.observe_clock(tel.mission_id, tel.t_s, m.telemetry_wall)
             if m.status.state in ("accepted", "planning") and tel.mode != "waiting" and tel.t_s > 0:
                 self._publish_status(
                     m.status.model_copy(update={"state": "flying", "t_s": tel.t_s}), m
@@ -477,16 +551,22 @@ class PlannerService:
         with self.lock:
             if m.terminal or m.in_flight is not None:
                 return
+            now = time.monotonic()
             m.in_flight_t0 = t_s
-            m.in_flight_wall = time.monotonic()
-            m.next_replan_t = t_s + m.request.planner.replan_period_s
+            m.in_flight_wall = now
+            m.period_s = self.admission.period_of(mid, m.period_s or
+                                                  m.request.planner.replan_period_s)
+            m.next_replan_t = t_s + m.period_s
             first = m.sequence_seen < 0 and t_s == 0.0
-            fut = self.pool.solve(mid, m.request_json, state, t_s, first=first)
+            # the plan is due when the next replan is: one period of mission time from now
+            deadline = now + wall_window_s(m.period_s, self.admission.speed_of(mid))
+            fut = self.pool.solve(mid, m.planned_json or m.request_json, state, t_s,
+                                  first=first, deadline=None if first else deadline)
             m.in_flight = fut
             if m.status.state == "accepted":
                 m.status = m.status.model_copy(update={"state": "planning"})
                 self._publish_status(m.status)
-        fut.add_done_callback(lambda f, m=m: self._solved(m, f))
+        fut.add_done_callback(functools.partial(self._solved, m))
 
     def _solved(self, m: Mission, fut: Future[dict[str, Any]]) -> None:
         mid = m.request.mission_id
@@ -497,6 +577,7 @@ class PlannerService:
             if m.terminal or owner(mid, self.live) != self.instance:
                 return
             t0 = m.in_flight_t0
+            failure: str | None = None
             try:
                 result = fut.result()
             except GuidanceInfeasible as exc:
@@ -505,28 +586,52 @@ class PlannerService:
                 self.counters["worker_errors"] += 1
                 self.counters["fallbacks"] += 1
                 m.fallbacks += 1
-                log.error("mission %s: solve failed in worker: %s", mid, exc)
-                return  # the vehicle keeps the previous plan, then loiters after 1 s
+                m.worker_errors += 1
+                m.last_error = f"{type(exc).__name__}: {exc}"
+                log.error("mission %s: solve failed in worker: %s", mid, m.last_error)
+                infeasible = None
+                if m.sequence_seen < 0:  # no plan at all: nothing to fly, say why now
+                    failure = f"the first solve failed: {m.last_error}"
+                elif m.worker_errors >= self.config.watchdogs.worker_errors:
+                    failure = (f"{m.worker_errors} replans in a row failed in the solver worker"
+                               f" (last: {m.last_error})")
+                else:
+                    return  # the vehicle keeps the previous plan, then loiters after 1 s
             else:
                 infeasible = None
+                m.worker_errors = 0
+        if failure is not None:
+            self._finish(m, "failed", failure,
+                         error=ErrorReply(code="internal", mission_id=mid, message=failure))
+            return
         if infeasible is not None:  # no route at all: say so, never fly blind
-            self._finish(
-                m,
-                "failed",
-                str(infeasible),
-                error=ErrorReply(
-                    code="infeasible",
-                    mission_id=mid,
-                    field="planner.max_outage_s" if "max_outage" in str(infeasible) else None,
-                    message=str(infeasible),
-                ),
-            )
+            text = str(infeasible)
+            self._finish(m, "failed", text,
+                         error=ErrorReply(code="infeasible", mission_id=mid,
+                                          field=_field_of(text), message=text))
+            return
+        decision = None
+        if not result.get("built"):
+            speed = self.admission.speed_of(mid)
+            decision = self.admission.observe_replan(
+                mid, float(result.get("job_s", 0.0)), wall_window_s(m.period_s, speed))
+        if decision is not None and decision.verdict == "failed":
+            self._finish(m, "failed", decision.reason,
+                         error=ErrorReply(code="busy", mission_id=mid, message=decision.reason))
             return
         with self.lock:
+            if decision is not None and decision.verdict == "degraded":
+                m.period_s = decision.period_s
+                self.counters["degraded"] += 1
+                log.warning("mission %s degraded: %s", mid, decision.reason)
+                note = f"degraded: {decision.reason}"
+                if note not in m.status.warnings:
+                    self._publish_status(m.status.model_copy(
+                        update={"warnings": [*m.status.warnings, note]}), m)
             stats = SolveStats.model_validate(result["stats"])
             horizon = [HorizonState.model_validate(h) for h in result["horizon"]]
             now_t = m.telemetry.t_s if m.telemetry is not None else 0.0
-            period = m.request.planner.replan_period_s
+            period = m.period_s
             if m.sequence_seen >= 0 and now_t > t0 + period + 1e-9:
                 m.deadline_misses += 1
                 self.counters["deadline_misses"] += 1
@@ -556,6 +661,7 @@ class PlannerService:
                 solve=stats,
             )
             m.last_plan = plan
+            m.last_plan_t = t0
             if m.first_plan_wall is None:
                 m.first_plan_wall = time.monotonic()
             m.last_plan_sent_wall = time.monotonic()
@@ -589,6 +695,7 @@ class PlannerService:
             )
         self._publish_status(status, m)
         log.info("mission %s %s: %s", m.request.mission_id, state, reason)
+        self.admission.release(m.request.mission_id)
         self.pool.forget(m.request.mission_id)
 
     def _publish_status(self, status: MissionStatus, m: Mission | None = None) -> None:
@@ -607,7 +714,6 @@ class PlannerService:
         was_connected = True
         while not self._stop.wait(0.1):
             now = time.monotonic()
-            lost: list[tuple[Mission, str]] = []
             is_connected = connected(self.session)
             if not is_connected:
                 was_connected = False
@@ -617,28 +723,85 @@ class PlannerService:
                 with self.lock:
                     for m in self.missions.values():
                         m.telemetry_wall = now
+                        m.accepted_wall = max(m.accepted_wall, now - 1.0)
                         if m.first_plan_wall is not None:
                             m.first_plan_wall = now
                 continue
-            with self.lock:
-                for mid, m in self.missions.items():
-                    if m.terminal or owner(mid, self.live) != self.instance:
-                        continue
-                    if m.telemetry is not None and m.telemetry.mode != "waiting":
-                        if now - m.telemetry_wall > VEHICLE_TIMEOUT_S:
-                            lost.append(
-                                (
-                                    m,
-                                    f"no telemetry from vehicle {m.request.vehicle_id!r} "
-                                    f"for {now - m.telemetry_wall:.1f} s",
-                                )
-                            )
-                    elif m.first_plan_wall is not None and (
-                        now - max(m.first_plan_wall, m.telemetry_wall) > FIRST_TELEMETRY_TIMEOUT_S
-                    ):
-                        lost.append((m, f"vehicle {m.request.vehicle_id!r} never reported"))
-            for m, reason in lost:
-                self._finish(m, "failed", reason)
+            lost = self._overdue(now)
+            lost += [(m, why, ErrorReply(code="busy", mission_id=m.request.mission_id,
+                                         message=why)) for m, why in self._over_capacity()]
+            for m, reason, error in lost:
+                self.counters["watchdog_failures"] += 1
+                self._finish(m, "failed", reason, error=error)
+            self.pool.maintain()
+
+    def _overdue(self, now: float) -> list[tuple[Mission, str, ErrorReply | None]]:
+        """Owned missions past a watchdog bound (``Watchdogs``), with the reason."""
+        w = self.config.watchdogs
+        out: list[tuple[Mission, str, ErrorReply | None]] = []
+        with self.lock:
+            for mid, m in self.missions.items():
+                if m.terminal or owner(mid, self.live) != self.instance:
+                    continue
+                vid = m.request.vehicle_id
+                tel = m.telemetry
+                if tel is not None and tel.mode != "waiting":
+                    if now - m.telemetry_wall > w.vehicle_timeout_s:
+                        out.append((m, f"no telemetry from vehicle {vid!r} for "
+                                       f"{now - m.telemetry_wall:.1f} s", None))
+                    elif (m.first_plan_wall is not None
+                          and tel.t_s - m.last_plan_t > w.plan_stall_mission_s):
+                        why = m.last_error or "every replan was late or failed"
+                        out.append((m, f"no new plan for {tel.t_s - m.last_plan_t:.1f} s of "
+                                       f"flight ({why})", None))
+                elif m.first_plan_wall is None:
+                    if now - m.accepted_wall > w.planning_s:
+                        why = m.last_error or ("its first solve is still queued or running"
+                                               if m.in_flight is not None else "no solve ran")
+                        out.append((m, f"no plan within {w.planning_s:g} s of acceptance "
+                                       f"({why})", None))
+                elif tel is None:
+                    if now - max(m.first_plan_wall, m.telemetry_wall) > w.first_telemetry_s:
+                        out.append((m, f"vehicle {vid!r} never reported", None))
+                elif now - m.first_plan_wall > w.waiting_s:
+                    out.append((m, f"vehicle {vid!r} still waiting {now - m.first_plan_wall:.0f}"
+                                   f" s after its first plan", None))
+        return out
+
+    def _over_capacity(self) -> list[tuple[Mission, str]]:
+        """Missions admitted at a clock speed their fleet turned out not to run at: while the
+        reservations exceed the capacity, the newest that have not taken off are withdrawn
+        (``busy``); flying missions are never dropped for cost."""
+        cap = self.admission.capacity()
+        used = self.admission.admitted_cost()
+        if used <= cap * 1.001:
+            return []
+        out: list[tuple[Mission, str]] = []
+        with self.lock:
+            waiting = [m for mid, m in reversed(self.missions.items())
+                       if not m.terminal and owner(mid, self.live) == self.instance
+                       and (m.telemetry is None or m.telemetry.mode == "waiting")]
+        for m in waiting:
+            if used <= cap * 1.001:
+                break
+            c = self.admission.cost(m.request.mission_id)
+            if c is None:
+                continue
+            used -= c.reserved
+            self.counters["withdrawn"] += 1
+            out.append((m, f"planner {self.instance} is busy: its missions' vehicles run at "
+                           f"×{self.admission.fleet_speed():.2g} speed, so its reservations "
+                           f"exceed its capacity {cap:.3g} solver-s/s; withdrawn before take-off"
+                           f", resubmit later"))
+        return out
+
+
+def _field_of(reason: str) -> str | None:
+    """The field a planner's reason names (``field: ...``), if it is one of the request's."""
+    head = reason.split(":", 1)[0].strip()
+    known = ("start", "target", "planner.max_outage_s", "planner.time_limit_s", "map.bounds",
+             "map.no_fly_zones", "wind.speed_m_s")
+    return head if head in known else None
 
 
 def _digest(raw: bytes) -> str:
