@@ -1,4 +1,4 @@
-"""Lateral guidance of the vehicle between replans, and the safe loiter (no fresh plan).
+"""Lateral guidance of the vehicle between replans, and the orbit law of its loiter.
 
 The planner publishes a horizon of nodes (t, x, y, ψ, φ, φ_cmd) at step T_s. The vehicle applies
 the planned φ_cmd of the node in force (zero-order hold, as the NLP assumes between nodes,
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from schemas.messages import HorizonState
 from schemas.mission import MissionMap, VehicleSpec
-from simulator.lateral import LateralState, wrap_pi
+from simulator.lateral import G, LateralParams, LateralState, wrap_pi
 
 HEADING_GAIN = 0.6
 """K_ψ: rad of roll command per rad of heading error (small: the plan does the steering)."""
@@ -48,47 +48,6 @@ def roll_command(
     return max(-limit, min(limit, cmd))
 
 
-def loiter_centre(state: LateralState, vehicle: VehicleSpec, direction: int) -> tuple[float, float]:
-    """Centre of the constant-bank circle entered now: left for +1, right for −1."""
-    r = vehicle.turn_radius_m
-    return (
-        state.x_m - direction * r * math.sin(state.psi_rad),
-        state.y_m + direction * r * math.cos(state.psi_rad),
-    )
-
-
-def loiter_clearance(
-    mission_map: MissionMap, centre: tuple[float, float], radius_m: float, inflate_m: float
-) -> float:
-    """Smallest distance from the loiter circle to any inflated zone (negative: it crosses)."""
-    best = math.inf
-    for z in mission_map.no_fly_zones:
-        d = math.hypot(z.x_m - centre[0], z.y_m - centre[1])
-        best = min(best, abs(d - radius_m) - z.radius_m - inflate_m)
-    return best
-
-
-def choose_loiter_direction(
-    state: LateralState, mission_map: MissionMap, vehicle: VehicleSpec
-) -> int:
-    """+1 (left) or −1 (right): the circle with the larger clearance to the no-fly zones.
-
-    The circle is drawn with a 20 % larger radius than the still-air turn, for roll-in and
-    wind drift; ties go left.
-    """
-    r = 1.2 * vehicle.turn_radius_m
-    scores = {}
-    for direction in (1, -1):
-        c = loiter_centre(state, vehicle, direction)
-        scores[direction] = loiter_clearance(mission_map, c, r, vehicle.safety_radius_m)
-    return 1 if scores[1] >= scores[-1] else -1
-
-
-def loiter_command(direction: int, vehicle: VehicleSpec) -> float:
-    """φ_cmd of the safe loiter: the bank limit towards ``direction``."""
-    return direction * math.radians(vehicle.bank_limit_deg)
-
-
 def coverage(mission_map: MissionMap, x_m: float, y_m: float) -> tuple[bool, str | None]:
     """(connected, serving station): the nearest station whose coverage disc holds the point."""
     best: tuple[float, str] | None = None
@@ -98,3 +57,37 @@ def coverage(mission_map: MissionMap, x_m: float, y_m: float) -> tuple[bool, str
             best = (d, s.id)
     return (best is not None, None if best is None else best[1])
 
+
+
+ORBIT_RADIAL_GAIN = 1.0
+"""Orbit law: the desired course turns towards the circle by atan(k_r (ρ − R) / R)."""
+ORBIT_COURSE_GAIN = 1.0
+"""Orbit law: course-rate feedback per rad of course error (1/s)."""
+
+
+def orbit_command(state: LateralState, centre: tuple[float, float], radius_m: float,
+                  direction: int, params: LateralParams, wind: tuple[float, float]) -> float:
+    """φ_cmd (rad) that holds the ground track on a circle round a fixed ground point in steady
+    wind (+1: counter-clockwise, a left turn; −1: clockwise): the course along the tangent,
+    turned towards the circle by atan(k_r (ρ − R)/R); the course rate of the circle,
+    ±v_g/R, plus k_χ times the course error; then the air heading rate that gives that course
+    rate with the wind, ψ̇ = χ̇ |v_g|² / (v (v_g · ψ̂)) (eq. 28), and φ = atan(v ψ̇ / g)
+    (eq. 24), saturated at the bank limit. Entered tangent to the circle, it holds the radius
+    within 1.9 m in winds up to 12 m/s at a radius flown at 80 % of the bank limit downwind
+    (tests/test_geofence.py)."""
+    v = params.airspeed_m_s
+    wx, wy = wind
+    c, s_ = math.cos(state.psi_rad), math.sin(state.psi_rad)
+    gx, gy = v * c + wx, v * s_ + wy
+    vg2 = gx * gx + gy * gy
+    vg = math.sqrt(vg2)
+    rx, ry = state.x_m - centre[0], state.y_m - centre[1]
+    rho = math.hypot(rx, ry)
+    tangent = math.atan2(ry, rx) + direction * math.pi / 2
+    course = tangent + direction * math.atan(ORBIT_RADIAL_GAIN * (rho - radius_m) / radius_m)
+    error = wrap_pi(course - math.atan2(gy, gx))
+    chi_dot = direction * vg / max(rho, 0.5 * radius_m) + ORBIT_COURSE_GAIN * error
+    along = max(1e-3, gx * c + gy * s_)  # v_g · ψ̂ > 0 while the wind is below the airspeed
+    psi_dot = chi_dot * vg2 / (v * along)
+    lim = params.bank_limit_rad
+    return max(-lim, min(lim, math.atan(v * psi_dot / G)))

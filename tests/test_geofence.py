@@ -85,11 +85,12 @@ def test_a_safe_orbit_round_a_zone_is_never_overridden() -> None:
     assert least > 10.0
 
 
-def test_far_from_every_zone_the_guard_costs_nothing() -> None:
+def test_far_from_every_zone_and_edge_the_guard_costs_nothing() -> None:
     req = one_zone_mission(20.0)
     fence = Geofence(req)
-    s = LateralState(ZONE[0] + 600.0, ZONE[1], 0.0)  # heading away, 600 m off
+    s = LateralState(ZONE[0] + 400.0, ZONE[1], 0.0)  # heading away, 400 m off, deep inside
     assert fence.command(s, 0.3, TICK_S) == (0.3, False)
+    assert fence.checks == 0
 
 
 @settings(max_examples=30, deadline=None)

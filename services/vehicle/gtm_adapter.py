@@ -17,7 +17,7 @@ class GtmAircraft:
         self._aircraft = Aircraft(
             controller=controller,  # type: ignore[arg-type]
             wind=w.components_m_s,
-            turbulence=None if w.turbulence == "none" else w.turbulence,  # type: ignore[arg-type]
+            turbulence=None if w.turbulence == "none" else w.turbulence,
             seed=w.seed,
             start=LateralState(s.x_m, s.y_m, math.radians(s.heading_deg), 0.0),
             lateral=LateralParams(airspeed_m_s=v.airspeed_m_s,

@@ -11,7 +11,8 @@ from simulator.lateral import LateralParams, LateralState, rk4_step
 
 
 class FlownAircraft(Protocol):
-    lateral: LateralState
+    @property
+    def lateral(self) -> LateralState: ...
 
     def step(self, phi_cmd_rad: float, dt_s: float) -> None: ...
 

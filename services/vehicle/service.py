@@ -2,8 +2,12 @@
 
 Mission time advances in ticks of 0.05 s (20 Hz telemetry); ``speed`` K runs K ticks per wall
 tick period. A vehicle waits at its start pose for the first plan, flies the plan's roll
-commands with a heading correction (planners/tracking.py), and, when no plan fresher than 1 s of
-mission time is in hand, holds a safe loiter on the side with the larger no-fly clearance.
+commands with a heading correction (planners/tracking.py), and, when no plan fresher than
+``PLAN_STALE_S`` of mission time is in hand, loiters on an orbit its geofence certified clear of
+every zone and inside the area, in coverage where it can. Whatever it flies goes through the
+geofence (planners/geofence.py), the vehicle-side invariant: out of the zones, inside the area.
+A vehicle that waits at its start longer than ``WAITING_BOUND_S`` without a plan is dropped
+(its planner, whose watchdog ends such missions sooner, is gone).
 """
 
 from __future__ import annotations
@@ -13,18 +17,15 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
+import numpy as np
 import zenoh
 
 from planners.geofence import Geofence
-from planners.tracking import (
-    choose_loiter_direction,
-    coverage,
-    loiter_command,
-    roll_command,
-)
+from planners.tracking import coverage, roll_command
 from schemas import TERMINAL_STATES, MissionRecord, MissionRequest, MissionStatus, Plan, Telemetry
+from schemas.common import PLAN_STALE_S
 from services.bus import keys
 from services.bus.codec import JSON, BadMessage, decode, decode_sample, encode, payload_bytes
 from services.gcwatch import watch_gc
@@ -37,7 +38,25 @@ GTM design (CasADi trim and Jacobians, built on first use per design point) is n
 20 simultaneous mission starts segfaulted in libcasadi in 2 of 5 load runs (2026-12-13)."""
 
 TICK_S = 0.05
-PLAN_STALE_S = 1.0
+WAITING_BOUND_S = 60.0
+"""Wall seconds a vehicle waits at its start without any plan before it is dropped."""
+
+
+def plan_path(plan: Plan, t_s: float, request: MissionRequest
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The plan's nodes from the one in force at ``t_s`` on, up to the first within the arrival
+    radius (what comes after arrival is not flown)."""
+    h = plan.horizon
+    k = 0
+    while k + 1 < len(h) and h[k + 1].t_s <= t_s + 1e-9:
+        k += 1
+    xs = np.array([n.x_m for n in h[k:]])
+    ys = np.array([n.y_m for n in h[k:]])
+    t = request.target
+    hit = np.flatnonzero(np.hypot(xs - t.x_m, ys - t.y_m) <= request.planner.arrival_radius_m)
+    if hit.size:
+        xs, ys = xs[: hit[0] + 1], ys[: hit[0] + 1]
+    return xs, ys
 
 
 def plan_is_newer(new: Plan, old: Plan | None) -> bool:
@@ -57,11 +76,12 @@ class SimVehicle:
     plan: Plan | None = None
     t_s: float = 0.0
     seq: int = 0
-    mode: str = "waiting"
+    mode: Literal["waiting", "tracking", "loiter", "avoid", "done"] = "waiting"
     loiter_dir: int = 0
     finished: bool = False
     arrived: bool = False
     loitering: bool = False
+    spawned_wall: float = 0.0
 
 
 class VehicleService:
@@ -163,7 +183,8 @@ class VehicleService:
                 return
             self._publishers[mission_id] = publisher
             self.vehicles[mission_id] = SimVehicle(
-                request=record.request, aircraft=aircraft, geofence=Geofence(record.request)
+                request=record.request, aircraft=aircraft, geofence=Geofence(record.request),
+                spawned_wall=time.monotonic(),
             )
             v = self.vehicles[mission_id]
             for plan in (record.last_plan, self.pending_plans.pop(mission_id, None)):
@@ -218,6 +239,11 @@ class VehicleService:
                 plan = v.plan
             if v.mode == "waiting":
                 if plan is None:
+                    if time.monotonic() - v.spawned_wall > WAITING_BOUND_S:
+                        log.error("mission %s: no plan %g s after the vehicle spawned: dropped",
+                                  mid, WAITING_BOUND_S)
+                        v.finished = True
+                        continue
                     if self.counters["ticks"] % 10 == 0:
                         self._publish(mid, v)
                     continue
@@ -241,26 +267,28 @@ class VehicleService:
         req = v.request
         state = v.aircraft.lateral
         cmd = None
+        path = None
         if plan is not None and v.t_s - plan.valid_from_s <= PLAN_STALE_S:
             cmd = roll_command(plan.horizon, v.t_s, state, req.vehicle)
+            if cmd is not None:
+                path = plan_path(plan, v.t_s, req)
         if cmd is None:
             if not v.loitering:
-                v.loiter_dir = choose_loiter_direction(state, req.map, req.vehicle)
                 log.warning(
                     "mission %s: no fresh plan at t=%.2f s, loitering", req.mission_id, v.t_s
                 )
             v.loitering = True
             self.counters["loiter_ticks"] += 1
-            cmd = loiter_command(v.loiter_dir, req.vehicle)
         else:
             v.loitering = False
-        mode = "loiter" if v.loitering else "tracking"
-        # the last line of defence (planners/geofence.py): keep a way out of every zone
-        cmd, overridden = v.geofence.command(state, cmd, TICK_S)
+        mode: Literal["loiter", "tracking", "avoid"] = "loiter" if v.loitering else "tracking"
+        # the last line of defence (planners/geofence.py): out of every zone, inside the area
+        cmd, overridden = v.geofence.command(state, cmd, TICK_S, path=path)
         if overridden:
             if v.mode != "avoid":
-                log.warning("mission %s: geofence: the %s command leaves no way out of a "
-                            "no-fly zone at t=%.2f s, turning away", req.mission_id, mode, v.t_s)
+                log.warning("mission %s: geofence: the %s command leaves no way out of the "
+                            "zones or the area at t=%.2f s, escaping", req.mission_id, mode,
+                            v.t_s)
             mode = "avoid"
             self.counters["avoid_ticks"] += 1
         v.mode = mode
@@ -276,7 +304,7 @@ class VehicleService:
             t_s=v.t_s,
             connected=connected,
             serving_station=station,
-            mode="done" if (final or v.arrived) else v.mode,  # type: ignore[arg-type]
+            mode="done" if (final or v.arrived) else v.mode,
             plan_sequence=v.plan.sequence if v.plan else None,
             **fields,
         )
