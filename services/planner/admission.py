@@ -1,7 +1,9 @@
 """Admission by cost: what a planner can afford, in solver-seconds per second of wall time.
 
-A mission costs ``job_s × speed / period`` solver-seconds per second: ``job_s`` the worker time
-of one replan (solve, checks, fallbacks), ``period`` its replan period in mission time and
+A mission costs ``job_s × speed / period`` solver-seconds per second: ``job_s`` the worker's CPU
+time for one replan (solve, checks, fallbacks; CPU, not wall time, so that a machine busy with
+other work does not make every mission look dearer), ``period`` its replan period in mission
+time and
 ``speed`` how fast its vehicle's clock runs against the wall clock (a fleet at ``--speed K``
 makes every mission K times dearer; learnt from the telemetry's ``t_s`` against arrival times).
 Each planner has a ``capacity()`` in the same unit (its workers × the share of a core each may
@@ -12,9 +14,9 @@ A mission's reservation (its *budget*) is its expected cost times ``headroom``: 
 its horizon nodes and planned zones before it has flown (scaled by what this planner's earlier
 missions measured against their predictions, so the prior follows the machine), then set from
 its own first ``calibrate_solves`` replans. A mission whose measured cost later exceeds its
-budget takes more capacity if there is some; otherwise it degrades alone (a longer replan
-period, up to ``MAX_REPLAN_PERIOD_S``), and when even that is over budget it is failed with the
-figures; it never takes the other missions' reservations.
+budget by more than ``overrun`` takes more capacity if there is some; otherwise it degrades
+alone (a longer replan period, up to ``MAX_REPLAN_PERIOD_S``), and when even that is over
+budget it is failed with the figures; it never takes the other missions' reservations.
 
 This object is what other code reads (``capacity()``, ``admitted_cost()``,
 ``measured_cost()``, ``snapshot()``): e.g. ownership across planners can compare admitted cost
@@ -53,8 +55,8 @@ class AdmissionSettings:
     capacity_s_per_s: float | None = None
     """Capacity in solver-seconds per second; None: ``workers × utilisation``."""
     prior_job_s: float = 0.010
-    """Worker time of one replan of a default-horizon mission on a map with few zones
-    (8.1–8.9 ms median measured on this machine kind, route candidate included)."""
+    """Worker CPU time of one replan of a default-horizon mission on a map with few zones
+    (8.1–8.9 ms median measured on this machine kind, every 4th with a route candidate)."""
     prior_node_job_s: float = 0.00035
     """... and per horizon node beyond ``DEFAULT_NODES`` (16.8 ms at 48 nodes, 28.9 at 80)."""
     prior_zone_job_s: float = 0.000017
@@ -64,6 +66,10 @@ class AdmissionSettings:
     """A mission's budget is its expected cost times this."""
     calibrate_solves: int = 8
     """The budget is set from the mission's own first this-many replans."""
+    overrun: float = 1.5
+    """A mission is over its budget when its measured replans cost more than this times it
+    (a flight's replans near zones and the target cost more than on its first straight leg:
+    ordinary missions stay within 1.5 × 1.5 of their first replans)."""
     speed_prior: float = 1.0
     """The clock speed assumed for a vehicle before its telemetry says (at least; a faster
     fleet seen recently raises it)."""
@@ -273,7 +279,7 @@ class AdmissionControl:
                     m.budget_job_s = wanted
                     return Decision("ok", m.period_s)
             late = wall_window_s is not None and job_s > wall_window_s > 0.0
-            if m.measured_job_s <= m.budget_job_s and not late:
+            if m.measured_job_s <= m.budget_job_s * s.overrun and not late:
                 m.over = 0
                 return Decision("ok", m.period_s)
             wanted = max(m.measured_job_s, job_s if late else 0.0) * s.headroom

@@ -154,7 +154,8 @@ class PlannerService:
         self.config = config or PlannerConfig()
         self.admission = AdmissionControl(self.config.admission)
         """The cost ledger (capacity, admitted and measured cost): admission.py."""
-        self.pool = SolverPool(self.config.pool, load_of=self._reserved)
+        self.pool = SolverPool(self.config.pool, load_of=self._reserved,
+                               capacity_s_per_s=self.admission.capacity())
         self.lock = threading.RLock()
         self.missions: OrderedDict[str, Mission] = OrderedDict()
         self.live: set[str] = {instance}

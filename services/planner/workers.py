@@ -9,10 +9,13 @@ started, runs to its end (IPOPT's budget bounds a solve).
 Placement keeps slow jobs away from the missions they would delay. A mission's first solve
 builds its planner: ~60 ms in a worker that has built the same map, wind class and vehicle
 before (its lattices and NLP are cached there), 0.25–1.2 s otherwise (up to several seconds for
-a long horizon). So a new mission goes to a worker holding its map; else to a worker with no
-missions; else, while fewer than ``max_workers`` run, to a new worker (the mission waits at its
-start while it starts); only then to the least-loaded worker. Workers beyond ``workers`` retire
-after ``retire_idle_s`` without missions. A worker process that dies is replaced; its missions'
+a long horizon). So a new mission goes to a worker holding its map if that worker's reserved
+cost stays within its share of the capacity; else to a worker with no missions; else, while
+fewer than ``max_workers`` run, to a new worker (the mission waits at its start while it
+starts); only then to the least-loaded worker. The pool starts ``workers + spares`` workers;
+those beyond retire after ``retire_idle_s`` without missions. A build, and a new worker's
+start-up, run in a thread of lower OS priority, so they take only the CPU that the workers
+flying missions leave. A worker process that dies is replaced; its missions'
 planners are rebuilt from their requests on their next solve.
 """
 
@@ -40,12 +43,46 @@ HOUSEKEEPING_SLACK_S = 5.0
 """Deadline of a warm standby build or of forgetting a mission's planner."""
 
 
+LOW_PRIORITY_NICE = 10
+"""Builds and a worker's start-up (imports) run in a thread this much nicer than the process:
+they take the CPU the solves of flying missions, in other workers, leave."""
+
+
+def _low_priority(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in a thread of lower OS priority (Linux: per-thread niceness), waited for;
+    its exception is raised here."""
+    out: list[Any] = []
+    err: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                           min(19, os.getpriority(os.PRIO_PROCESS, 0) + LOW_PRIORITY_NICE))
+        except (OSError, AttributeError):
+            pass  # not on Linux: the same priority
+        try:
+            out.append(fn(*args))
+        except BaseException as exc:
+            err.append(exc)
+
+    t = threading.Thread(target=run, name="low-priority", daemon=True)
+    t.start()
+    t.join()
+    if err:
+        raise err[0]
+    return out[0]
+
+
+def _imports() -> None:
+    import planners.trajectory  # noqa: F401  (import CasADi once, before the first mission)
+
+
 def _warm() -> int:
     import logging
 
-    import planners.trajectory  # noqa: F401  (import CasADi once, before the first mission)
     from services.gcwatch import watch_gc
 
+    _low_priority(_imports)
     logging.basicConfig(level=logging.INFO,
                         format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
     watch_gc(logging.getLogger("skytether.worker"))
@@ -78,16 +115,17 @@ def _solve(
 ) -> dict[str, Any]:
     from simulator.lateral import LateralState
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     planner = _PLANNERS.get(mission_id)
     built = planner is None
     if planner is None:
-        planner = _build(mission_id, request_json)
+        planner = _low_priority(_build, mission_id, request_json)
     out = planner.plan(LateralState(*state), t_s)
     return {
         "horizon": [h.model_dump() for h in out.horizon],
         "stats": out.stats.model_dump(),
-        "job_s": time.perf_counter() - t0,
+        "job_s": time.process_time() - c0,
+        "wall_s": time.perf_counter() - t0,
         "built": built,
         "pid": os.getpid(),
     }
@@ -96,7 +134,7 @@ def _solve(
 def _prepare(mission_id: str, request_json: str) -> bool:
     """Build a mission's planner ahead of need (a successor's warm standby)."""
     if mission_id not in _PLANNERS:
-        _build(mission_id, request_json)
+        _low_priority(_build, mission_id, request_json)
     return True
 
 
@@ -126,14 +164,17 @@ class PoolSettings:
 
     workers: int = 2
     """Workers kept running."""
+    spares: int = 1
+    """Extra workers started with the pool and kept, idle, for new maps' builds."""
     max_workers: int | None = None
-    """Most workers at once (None: ``workers + 2``); extra ones take new maps' builds."""
+    """Most workers at once (None: ``workers + spares + 2``)."""
     retire_idle_s: float = 30.0
     """An extra worker with no mission for this long stops."""
 
     @property
     def limit(self) -> int:
-        return self.max_workers if self.max_workers is not None else self.workers + 2
+        return (self.max_workers if self.max_workers is not None
+                else self.workers + self.spares + 2)
 
 
 @dataclass(order=True)
@@ -165,17 +206,23 @@ class SolverPool:
     """Worker processes with per-worker earliest-deadline-first queues (module docstring)."""
 
     def __init__(self, settings: PoolSettings | int | None = None,
-                 load_of: Callable[[str], float] | None = None) -> None:
+                 load_of: Callable[[str], float] | None = None,
+                 capacity_s_per_s: float | None = None) -> None:
+        """``load_of(mission_id)``: a mission's reserved cost (solver-seconds per second);
+        ``capacity_s_per_s``: the planner's capacity (default: one per worker)."""
         if isinstance(settings, int):
             settings = PoolSettings(workers=settings)
         self.settings = settings or PoolSettings()
         self._ctx = mp.get_context("spawn")
         self._lock = threading.RLock()
         self._seq = itertools.count()
-        self._workers = [_Worker(i, self._ctx) for i in range(self.settings.workers)]
-        self._next_index = self.settings.workers
+        n = self.settings.workers + self.settings.spares
+        self._workers = [_Worker(i, self._ctx) for i in range(n)]
+        self._next_index = n
         self._assigned: dict[str, _Worker] = {}
-        self._load_of = load_of or (lambda _mid: 1.0)
+        self._load_of = load_of or (lambda _mid: 0.0)
+        self._capacity = (capacity_s_per_s if capacity_s_per_s is not None
+                          else float(self.settings.workers))
         self.counters = {"jobs": 0, "spawned": 0, "retired": 0, "replaced": 0}
         self._closed = False
 
@@ -219,6 +266,11 @@ class SolverPool:
     def _load(self, w: _Worker) -> float:
         return sum(self._load_of(mid) for mid in w.missions)
 
+    def _share(self) -> float:
+        """What one worker should carry (solver-seconds per second): the capacity over the
+        workers kept running; a worker holding a mission's map takes it only within that."""
+        return self._capacity / self.settings.workers
+
     def _place(self, mission_id: str, key: str | None, standby: bool = False) -> _Worker:
         """The worker a new mission goes to (module docstring); a ``standby`` build goes to a
         worker holding its map or the least-loaded one, never to a new worker. Locked."""
@@ -229,7 +281,10 @@ class SolverPool:
                 w.missions.add(mission_id)
             return w
         live = [w for w in self._workers if not w.retiring]
-        holders = [w for w in live if key is not None and key in w.keys]
+        cost = self._load_of(mission_id)
+        share = self._share()
+        holders = [w for w in live if key is not None and key in w.keys
+                   and (standby or self._load(w) + cost <= share + 1e-12)]
         idle = [w for w in live if not w.missions]
         if holders:
             w = min(holders, key=self._load)
@@ -376,7 +431,8 @@ class SolverPool:
         retire: list[_Worker] = []
         with self._lock:
             for w in list(self._workers):
-                if (len(self._workers) - len(retire) > self.settings.workers and not w.missions
+                keep = self.settings.workers + self.settings.spares
+                if (len(self._workers) - len(retire) > keep and not w.missions
                         and w.running is None and not w.pending and w.ready.done()
                         and now - w.idle_since > self.settings.retire_idle_s):
                     w.retiring = True
