@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -136,3 +137,196 @@ def test_look_ahead_tracks_agree_with_the_simulator() -> None:
             for _ in range(steps):
                 r = rk4_step(r, cmd, 0.01, p, wx, wy)
             assert math.hypot(xs[0, -1] - r.x_m, ys[0, -1] - r.y_m) < 0.2
+
+
+# -- the area, dense fields, orbits, plans (the vehicle-side invariant) ------------------------
+def _flight(req: MissionRequest, seed: int, seconds: float) -> tuple[float, float, int]:
+    """Fly piecewise-constant random commands (changed every 0.5–4 s: what a planner gone
+    wrong might send) through the guard from the first pose with a certified escape; returns
+    (least zone clearance beyond r_area + r_uav, least edge clearance, ticks overridden)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    fence = Geofence(req)
+    p = lateral_params(req)
+    wx, wy = req.wind.components_m_s
+    b = req.map.bounds
+    for _ in range(500):
+        s = LateralState(float(rng.uniform(b.x_min_m + 60, b.x_max_m - 60)),
+                         float(rng.uniform(b.y_min_m + 60, b.y_max_m - 60)),
+                         float(rng.uniform(-math.pi, math.pi)))
+        if fence.spare(s) >= 0.0:
+            break
+    else:
+        raise AssertionError("no pose with a certified escape")
+    zx = np.array([z.x_m for z in req.map.no_fly_zones])
+    zy = np.array([z.y_m for z in req.map.no_fly_zones])
+    zr = np.array([z.radius_m + req.vehicle.safety_radius_m for z in req.map.no_fly_zones])
+    lim = p.bank_limit_rad
+    zone = edge = math.inf
+    overridden = 0
+    cmd, change = 0.0, 0.0
+    for k in range(round(seconds / TICK_S)):
+        if k * TICK_S >= change:
+            cmd = float(rng.choice([lim, -lim, 0.0, float(rng.uniform(-lim, lim))]))
+            change = k * TICK_S + float(rng.uniform(0.5, 4.0))
+        c, o = fence.command(s, cmd, TICK_S)
+        overridden += o
+        s = rk4_step(s, c, TICK_S, p, wx, wy)
+        if zx.size:
+            zone = min(zone, float((np.hypot(zx - s.x_m, zy - s.y_m) - zr).min()))
+        edge = min(edge, s.x_m - b.x_min_m, b.x_max_m - s.x_m, s.y_m - b.y_min_m,
+                   b.y_max_m - s.y_m)
+    return zone, edge, overridden
+
+
+def _field(n: int, rmin: float, rmax: float, wind: float, seed: int,
+           grid_m: float | None = None) -> MissionRequest:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    doc = default_mission().model_dump()
+    b = doc["map"]["bounds"]
+    if grid_m is None:
+        pts = [(float(rng.uniform(b["x_min_m"], b["x_max_m"])),
+                float(rng.uniform(b["y_min_m"], b["y_max_m"]))) for _ in range(n)]
+    else:
+        pts = [(x, y) for x in np.arange(b["x_min_m"] + 50, b["x_max_m"], grid_m)
+               for y in np.arange(b["y_min_m"] + 50, b["y_max_m"], grid_m)]
+    doc["map"]["no_fly_zones"] = [{"id": f"z{i}", "x_m": x, "y_m": y,
+                                   "radius_m": float(rng.uniform(rmin, rmax))}
+                                  for i, (x, y) in enumerate(pts)]
+    doc["start"], doc["target"] = {"x_m": 1.0, "y_m": -699.0}, {"x_m": 999.0, "y_m": 299.0}
+    doc["map"]["no_fly_zones"] = [z for z in doc["map"]["no_fly_zones"]
+                                  if math.hypot(z["x_m"] - 1, z["y_m"] + 699) > 30
+                                  and math.hypot(z["x_m"] - 999, z["y_m"] - 299) > 30]
+    doc["wind"] = {"speed_m_s": wind, "towards_deg": float(rng.uniform(0, 360))}
+    return MissionRequest.model_validate(doc)
+
+
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 10**6), wind=st.floats(0.0, 10.0))
+def test_whatever_it_is_told_a_guarded_aircraft_stays_inside_the_area(seed: int, wind: float
+                                                                        ) -> None:
+    req = _field(0, 1.0, 1.0, wind, seed)
+    _zone, edge, _overridden = _flight(req, seed, 40.0)
+    assert edge >= 0.0
+
+
+@pytest.mark.parametrize(("n", "rmin", "rmax", "wind", "grid"), [
+    (300, 1.0, 3.0, 0.0, None),  # 300 small zones a km²: ~58 m apart, less than a turn across
+    (300, 1.0, 3.0, 6.0, None),
+    (30, 15.0, 40.0, 8.0, None),
+    (0, 2.0, 4.0, 4.0, 90.0),  # a grid of zones 90 m apart (the turn diameter is 190 m)
+], ids=["300 small", "300 small, wind", "30 large, wind 8", "grid 90 m"])
+def test_dense_zone_fields_are_never_entered_nor_the_area_left(
+        n: int, rmin: float, rmax: float, wind: float, grid: float | None) -> None:
+    req = _field(n, rmin, rmax, wind, 3, grid)
+    for seed in (1, 2):
+        zone, edge, _ = _flight(req, seed, 30.0)
+        assert zone >= 0.0 and edge >= 0.0, (seed, zone, edge)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_the_zone_index_is_a_lower_bound_exact_when_the_nearest_decide(seed: int) -> None:
+    import numpy as np
+
+    from planners.geofence import ZoneIndex
+
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(0, 1000, 3000), rng.uniform(0, 1000, 3000)
+    r = np.where(rng.random(3000) < 0.01, rng.uniform(30, 80, 3000), rng.uniform(1, 6, 3000))
+    idx = ZoneIndex(x, y, r)
+    px, py = rng.uniform(-100, 1100, 400), rng.uniform(-100, 1100, 400)
+    exact = (np.hypot(px[:, None] - x, py[:, None] - y) - r).min(axis=1)
+    got = idx.clearance(px, py)
+    assert np.all(got <= exact + 1e-9)
+    assert np.mean(np.isclose(got, exact)) > 0.95
+
+
+def test_the_orbit_law_holds_the_circle_in_wind() -> None:
+    import numpy as np
+
+    from planners.tracking import orbit_command
+    from simulator.lateral import LateralParams
+
+    p = LateralParams()
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(12):
+        w = float(rng.uniform(0, 12))
+        om = float(rng.uniform(0, 2 * math.pi))
+        wind = (w * math.cos(om), w * math.sin(om))
+        d = int(rng.choice([1, -1]))
+        radius = (p.airspeed_m_s + w) ** 2 / (G * math.tan(0.8 * p.bank_limit_rad))
+        s = LateralState(0.0, 0.0, float(rng.uniform(-math.pi, math.pi)),
+                         float(rng.uniform(-0.5, 0.5)))
+        for _ in range(46):  # the entry: the still-air bank of the circle, 3 τ
+            s = rk4_step(s, d * math.atan(p.airspeed_m_s**2 / (G * radius)), 0.05, p, *wind)
+        chi = math.atan2(p.airspeed_m_s * math.sin(s.psi_rad) + wind[1],
+                         p.airspeed_m_s * math.cos(s.psi_rad) + wind[0])
+        c = (s.x_m - d * radius * math.sin(chi), s.y_m + d * radius * math.cos(chi))
+        for _ in range(1600):  # 80 s, two or three turns
+            s = rk4_step(s, orbit_command(s, c, radius, d, p, wind), 0.05, p, *wind)
+            worst = max(worst, abs(math.hypot(s.x_m - c[0], s.y_m - c[1]) - radius))
+    assert worst < 2.5  # ORBIT_BAND_M is 5 m
+
+
+def test_a_loiter_orbits_inside_the_area_out_of_the_zones_in_coverage() -> None:
+
+    from planners.tracking import coverage
+
+    req = default_mission()
+    req = req.model_copy(update={"wind": req.wind.model_copy(
+        update={"speed_m_s": 6.0, "towards_deg": 30.0})})
+    fence = Geofence(req)
+    p = lateral_params(req)
+    wx, wy = req.wind.components_m_s
+    poses = [LateralState(st.x_m + 30 * math.cos(a), st.y_m + 30 * math.sin(a), a + 1.0)
+             for st in req.map.base_stations for a in (0.0, 1.6, 3.2, 4.8)]
+    s = next(q for q in poses if fence.loiter(q).score_m >= 0.0)
+    m = fence.loiter(s)
+    assert m.invariant
+    covered = 0
+    b = req.map.bounds
+    for _ in range(2400):  # 120 s
+        c, _o = fence.command(s, None, TICK_S)
+        s = rk4_step(s, c, TICK_S, p, wx, wy)
+        covered += coverage(req.map, s.x_m, s.y_m)[0]
+        assert b.contains(s.x_m, s.y_m)
+        assert req.map.zone_violation(s.x_m, s.y_m, req.vehicle.safety_radius_m) is None
+    assert covered > 0
+
+
+def test_a_planned_flight_is_flown_untouched() -> None:
+    """The default mission, replanned every 0.25 s and flown through the guard with each
+    plan's path ahead: not one tick overridden, the same flight as unguarded."""
+    import numpy as np
+
+    from planners.tracking import roll_command
+    from planners.trajectory import MissionPlanner
+    from schemas import Plan, SolveStats
+    from services.vehicle.service import plan_path
+
+    req = default_mission()
+    planner, fence = MissionPlanner(req), Geofence(req)
+    p = lateral_params(req)
+    st0 = req.start
+    s = LateralState(st0.x_m, st0.y_m, math.radians(st0.heading_deg))
+    t, overridden = 0.0, 0
+    for k in range(round(90 / TICK_S)):
+        if k % 5 == 0:
+            out = planner.plan(s, t)
+            plan = Plan(mission_id="m", planner_id="p", sequence=k, valid_from_s=t, step_s=0.25,
+                        horizon=out.horizon, solve=SolveStats(status="x", solve_ms=0.0))
+        cmd = roll_command(plan.horizon, t, s, req.vehicle)
+        assert cmd is not None
+        c, o = fence.command(s, cmd, TICK_S, path=plan_path(plan, t, req))
+        overridden += o
+        s = rk4_step(s, c, TICK_S, p)
+        t += TICK_S
+        if math.hypot(s.x_m - req.target.x_m, s.y_m - req.target.y_m) <= 15.0:
+            break
+    assert overridden == 0 and t < 65.0
+    assert np.isfinite(t)

@@ -95,13 +95,14 @@ def _build(mission_id: str, request_json: str) -> Any:
     lattice's shortest flight exceeds its time limit (planners/feasibility.py)."""
     from planners.feasibility import LATTICE_SLACK, lattice_least_time_s, time_limit_refusal
     from planners.guidance import GuidanceInfeasible
+    from planners.heading_lattice import build_heading_lattice
     from planners.trajectory import MissionPlanner
     from schemas import MissionRequest
 
     req = MissionRequest.model_validate_json(request_json)
     planner = MissionPlanner(req)
-    lattice = getattr(getattr(planner, "field", None), "lattice", None)
-    if lattice is not None:
+    if req.planner.preset == "skytether":
+        lattice = build_heading_lattice(req, margin_m=2.0, bank_fraction=1.0)
         late = time_limit_refusal(lattice_least_time_s(lattice, req), req,
                                   "the flyable lattice's shortest flight", LATTICE_SLACK)
         if late is not None:
