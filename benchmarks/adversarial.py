@@ -46,6 +46,8 @@ from services.bus.session import open_client
 from services.client import MissionFollower, SubmitError, submit
 
 TOLERANCE = 0.05
+ORDINARY_GAP_S = 1.0
+"""Wall seconds between the ordinary submissions (the issue's eight came within 30 s)."""
 STRANGE_DEADLINE_S = 10.0
 
 
@@ -173,6 +175,8 @@ def run_speed(speed: float, tmp: Path, offline: dict[str, dict[str, float]]) -> 
     try:
         time.sleep(1.0)  # the recorder subscribes
         for i, c in enumerate(all_cases):
+            if c.kind == "ordinary" and i:
+                time.sleep(ORDINARY_GAP_S)
             if c.kind == "strange" and i == 3:
                 time.sleep(2.0 / speed)  # the ordinary ones are flying
             if c.request is not None:

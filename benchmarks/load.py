@@ -1,18 +1,26 @@
 """Load benchmark: K concurrent missions with N planners on this machine.
 
     python benchmarks/load.py [--missions 5,10,20,40] [--planners 1,2] [--json] [--speed 1]
+    python benchmarks/load.py --fill [--speed 4]   # as many as the planner admits
 
-For each (N, K): missions completed, replan deadline misses (from the plans' SolveStats), plan
-latency p50/p99 (telemetry that triggered a replan → the plan arriving at a bus client), CPU
-seconds and peak resident memory of each service (the planner counted with its worker
-processes). The K missions fly the default map from starts spread along the south-west, to
-targets spread along the north-east, so the aircraft do not share one path.
+For each (N, K): missions admitted and completed (the others got ``busy``), replan deadline
+misses (from the plans' SolveStats), the plan age at the vehicle (each flying telemetry sample:
+its mission time less the ``valid_from_s`` of the plan it flies, p50/p99/max, also in replan
+periods), plan latency p50/p99 (telemetry that triggered a replan → the plan arriving at a bus
+client), CPU seconds and peak resident memory of each service (the planner counted with its
+worker processes), and next to them the wake-up jitter of a bare loop (a separate process
+sleeping 5 ms at a time, its lateness p50/p99/max): what this machine's scheduler does to any
+timer in the same minutes. The K missions fly the default map from starts spread along the
+south-west, to targets spread along the north-east, so the aircraft do not share one path.
+With ``--fill`` K is as many as the planner admits, submitted one a second until the first
+``busy``: the planner's own admitted capacity.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import sys
 import tempfile
 import threading
@@ -56,8 +64,51 @@ def missions(k: int, tag: str) -> list[MissionRequest]:
     return out
 
 
-def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
-        ) -> dict[str, object]:
+FILL_GAP_S = 1.0
+"""``--fill``: wall seconds between submissions."""
+
+
+def _jitter(stop: object, out: object, period_s: float = 0.005) -> None:
+    """Sleep ``period_s`` at a time until ``stop`` is set (the lateness of each wake-up, ms);
+    every 20th wake-up also spin 5 ms of CPU and note the CPU share it got (CPU / wall)."""
+    late, share = [], []
+    k = 0
+    while not stop.is_set():  # type: ignore[attr-defined]
+        t0 = time.perf_counter()
+        time.sleep(period_s)
+        late.append((time.perf_counter() - t0 - period_s) * 1e3)
+        k += 1
+        if k % 20 == 0:
+            w0, c0 = time.perf_counter(), time.process_time()
+            while time.process_time() - c0 < 0.005:
+                pass
+            share.append(0.005 / max(1e-9, time.perf_counter() - w0))
+    out.put((late, share))  # type: ignore[attr-defined]
+
+
+class JitterReference:
+    """The bare-loop wake-up jitter in a process of its own, for the length of a run."""
+
+    def __enter__(self) -> JitterReference:
+        ctx = mp.get_context("spawn")
+        self._stop, self._out = ctx.Event(), ctx.Queue()
+        self._proc = ctx.Process(target=_jitter, args=(self._stop, self._out), daemon=True)
+        self._proc.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._stop.set()
+        late, share = self._out.get(timeout=30)
+        self._proc.join(timeout=10)
+        self.figures = {"p50": round(percentile(late, 50), 2),
+                        "p99": round(percentile(late, 99), 2),
+                        "max": round(max(late), 2) if late else 0.0, "samples": len(late),
+                        "cpu_share_p50": round(percentile(share, 50), 2),
+                        "cpu_share_p10": round(percentile(share, 10), 2)}
+
+
+def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
+        fill: bool = False) -> dict[str, object]:
     state = tmp / f"n{n}-k{k}"
     stack = start_stack(state, planners=n, speed=speed, model="gtm", recorder=record is not None,
                         out_dir=None if record is None else record / f"n{n}-k{k}")
@@ -69,6 +120,8 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
     last_misses: dict[str, int] = {}
     miss_times: list[float] = []  # mission time of each plan that reported a new miss
     avoid: dict[str, int] = {}  # telemetry samples in which the vehicle's geofence acted
+    valid_from: dict[tuple[str, int], float] = {}
+    flown: list[tuple[str, int | None, float, str]] = []  # (mission, plan seq, t_s, mode)
 
     def on_tel(s: object) -> None:
         t = decode(payload_bytes(s.payload), Telemetry)  # type: ignore[attr-defined]
@@ -76,11 +129,14 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
             tel_wall[(t.mission_id, round(t.t_s, 6))] = time.perf_counter()
             if t.mode == "avoid":
                 avoid[t.mission_id] = avoid.get(t.mission_id, 0) + 1
+            if t.mode in ("tracking", "loiter", "avoid"):
+                flown.append((t.mission_id, t.plan_sequence, t.t_s, t.mode))
 
     def on_plan(s: object) -> None:
         now = time.perf_counter()
         p = decode(payload_bytes(s.payload), Plan)  # type: ignore[attr-defined]
         with lock:
+            valid_from[(p.mission_id, p.sequence)] = p.valid_from_s
             t0 = tel_wall.get((p.mission_id, round(p.valid_from_s, 6)))
             if t0 is not None and p.valid_from_s > 0:
                 latency.append((now - t0) * 1e3)
@@ -100,11 +156,16 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
         t0 = time.perf_counter()
         busy = 0
         for f, r in zip(followers, reqs, strict=True):
+            if fill and busy:
+                f.done.set()
+                continue
             try:
                 f.feed(submit_request(session, r))
             except Exception:
                 busy += 1
                 f.done.set()
+            if fill:  # one at a time: the planner prices each on what the others measured
+                time.sleep(FILL_GAP_S)
         for f in followers:
             f.done.wait(600 / speed)
         wall = time.perf_counter() - t0
@@ -113,7 +174,7 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
         incursions = 0
         unsafe: list[str] = []
         for f, r in zip(followers, reqs, strict=True):
-            if f.final is None:
+            if f.final is None or f.final.state == "rejected":
                 continue
             rec = fetch_record(session, r.mission_id)
             if rec.last_plan is not None:
@@ -138,11 +199,23 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
             s.undeclare()
         session.close()
         stop_stack(state)
+    ages = sorted(t - valid_from[(mid, seq)] for mid, seq, t, _m in flown
+                  if seq is not None and (mid, seq) in valid_from)
+    period = reqs[0].planner.replan_period_s
+    admitted = sum(1 for f in followers
+                   if any(st.state == "accepted" for st in f.statuses))
     return {
         "planners": n,
         "missions": k,
+        "admitted": admitted,
         "completed": completed,
         "busy": busy,
+        "plan_age_s": {"p50": round(percentile(ages, 50), 3),
+                       "p99": round(percentile(ages, 99), 3),
+                       "max": round(ages[-1], 3) if ages else None,
+                       "p99_periods": round(percentile(ages, 99) / period, 2),
+                       "samples": len(ages)},
+        "loiter_samples": sum(1 for f in flown if f[3] == "loiter"),
         "deadline_misses": misses,
         "solves": solves,
         "incursions": incursions,
@@ -160,6 +233,8 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--fill", action="store_true",
+                    help="submit (up to the largest --missions) until the planner says busy")
     ap.add_argument("--missions", default="5,10,20,40")
     ap.add_argument("--planners", default="1,2")
     ap.add_argument("--speed", type=float, default=1.0)
@@ -172,19 +247,31 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         d = str(args.logs) if args.logs is not None else tmp
+        counts = [int(x) for x in args.missions.split(",")]
+        if args.fill:
+            counts = [max(counts)]
         for n in [int(x) for x in args.planners.split(",")]:
-            for k in [int(x) for x in args.missions.split(",")]:
-                row = run(n, k, args.speed, Path(d), args.record)
+            for k in counts:
+                with JitterReference() as jit:
+                    row = run(n, k, args.speed, Path(d), args.record, fill=args.fill)
+                row["bare_loop_late_ms"] = jit.figures
                 rows.append(row)
                 if not args.json:
+                    age, jf = row["plan_age_s"], row["bare_loop_late_ms"]
                     print(
-                        f"N={n} K={k:3d}: completed {row['completed']}/{k} (busy "
-                        f"{row['busy']}), deadline misses {row['deadline_misses']} of "
-                        f"{row['solves']} solves, plan latency p50 "
+                        f"N={n} K={k:3d}: admitted {row['admitted']}, completed "
+                        f"{row['completed']} (busy {row['busy']}), deadline misses "
+                        f"{row['deadline_misses']} of {row['solves']} solves, plan latency p50 "
                         f"{row['plan_latency_ms']['p50']} ms p99 "  # type: ignore[index]
                         f"{row['plan_latency_ms']['p99']} ms, {row['wall_s']} s wall",
                         flush=True,
                     )
+                    print(f"      plan age at the vehicle p50 {age['p50']} s p99 "  # type: ignore[index]
+                          f"{age['p99']} s ({age['p99_periods']} periods) max "  # type: ignore[index]
+                          f"{age['max']} s; bare-loop wake-up late p50 {jf['p50']} ms p99 "  # type: ignore[index]
+                          f"{jf['p99']} ms max {jf['max']} ms, CPU share p50 "  # type: ignore[index]
+                          f"{jf['cpu_share_p50']} p10 {jf['cpu_share_p10']}",  # type: ignore[index]
+                          flush=True)
                     if row["missions_with_incursions"] or row["geofence_avoid_samples"]:
                         print(f"      incursions in {row['missions_with_incursions']}, geofence "
                               f"acted (samples) {row['geofence_avoid_samples']}")

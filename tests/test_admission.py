@@ -210,18 +210,31 @@ def quote(a: AdmissionControl, mid: str, req: MissionRequest | None = None) -> o
 
 
 def test_capacity_admits_by_cost_and_says_why_it_is_busy() -> None:
-    a = ledger(workers=2, utilisation=0.5)
-    assert a.capacity() == 1.0
+    a = ledger(workers=2)
+    assert a.capacity() == 1.2
     n = 0
     while a.admit(quote(a, f"m{n}")) is None:  # type: ignore[arg-type]
         n += 1
-    # a default mission (30 zones) reserves (10 + 30 × 0.017) ms × 1.5 every 0.25 s
-    each = (0.010 + 30 * 0.000017) * 1.5 / 0.25
-    assert n == math.floor(1.0 / each) == 15 and a.admitted_cost() == pytest.approx(n * each)
+    # a default mission (30 zones), before its own replans: (13 + 30 × 0.017) ms × 1.3 × 1.5
+    # (headroom, probation) every 0.25 s
+    each = (0.013 + 30 * 0.000017) * 1.3 * 1.5 / 0.25
+    assert n == math.floor(1.2 / each) == 11 and a.admitted_cost() == pytest.approx(n * each)
     why = a.admit(quote(a, "one-more"))  # type: ignore[arg-type]
-    assert why is not None and "capacity is 1 solver-s/s" in why
+    assert why is not None and "capacity is 1.2 solver-s/s" in why
     a.release("m0")
     assert a.admit(quote(a, "one-more")) is None  # type: ignore[arg-type]
+
+
+def test_the_capacity_follows_the_cpu_share_the_workers_get() -> None:
+    """Replans of 20 ms of CPU that take 100 ms of wall time: the machine is busy with other
+    work, and the planner admits that much less (not below a tenth)."""
+    a = ledger()
+    assert a.admit(quote(a, "m")) is None  # type: ignore[arg-type]
+    for _ in range(200):
+        a.observe_replan("m", 0.020, wall_s=0.100)
+    assert a.cpu_share() == pytest.approx(0.2, abs=0.01)
+    assert a.capacity() == pytest.approx(0.24, abs=0.01)
+    assert a.configured_capacity() == 1.2
 
 
 def test_a_fleet_at_speed_k_makes_missions_k_times_dearer() -> None:
@@ -237,17 +250,19 @@ def test_a_fleet_at_speed_k_makes_missions_k_times_dearer() -> None:
 
 
 def test_budgets_follow_the_first_replans_and_overruns_degrade_then_fail_alone() -> None:
-    a = ledger(capacity_s_per_s=0.2, calibrate_solves=4)
+    a = ledger(capacity_s_per_s=0.3, calibrate_solves=4)
     assert a.admit(quote(a, "cheap")) is None  # type: ignore[arg-type]
     assert a.admit(quote(a, "dear")) is None  # type: ignore[arg-type]
+    prior = 0.013 + 30 * 0.000017
     for _ in range(4):
         a.observe_replan("cheap", 0.008)
         a.observe_replan("dear", 0.010)
-    assert a.cost("cheap").budget_job_s == pytest.approx(0.012)  # type: ignore[union-attr]
-    # the planner's prior follows what its missions measured
-    assert a.predict_job_s(default_mission(), 24) == pytest.approx(0.009 * 0.7 + 0.3 * 0.01,
-                                                                   rel=0.2)
-    verdicts = [a.observe_replan("dear", 0.100).verdict for _ in range(40)]
+    # the budget is set from the first replans, not below the prior (the straight first leg)
+    assert a.cost("cheap").budget_job_s == pytest.approx(prior * 1.3)  # type: ignore[union-attr]
+    # the planner's prior follows what its missions measured against it
+    ratio = 0.7 * (0.008 / prior) + 0.3 * (0.010 / prior)
+    assert a.predict_job_s(default_mission(), 24) == pytest.approx(prior * ratio)
+    verdicts = [a.observe_replan("dear", 0.200).verdict for _ in range(60)]
     assert "grown" in verdicts or "degraded" in verdicts
     assert verdicts[-1] == "failed" and a.cost("dear").period_s == 0.5  # type: ignore[union-attr]
     assert a.observe_replan("cheap", 0.008).verdict == "ok"  # the other one is untouched

@@ -67,7 +67,7 @@ def planner_in_process(router_endpoint: str) -> Iterator[tuple[PlannerService, z
 def test_strange_missions_are_refused_by_name_and_busy_is_by_cost(
         tmp_path: Path, router_endpoint: str, services: list[ServiceProcess]) -> None:
     start(services, tmp_path, "serve", "planner", "--connect", router_endpoint, "--instance",
-          "p0", "--workers", "1", "--capacity", "0.1")
+          "p0", "--workers", "1", "--capacity", "0.12")
     session = open_client(router_endpoint)
     try:
         base = json.loads(quick_mission("x", "vx").model_dump_json())
@@ -100,13 +100,13 @@ def test_strange_missions_are_refused_by_name_and_busy_is_by_cost(
             with pytest.raises(SubmitError) as info:
                 submit(session, payload)
             assert (info.value.reply.code, info.value.reply.field) == (code, field), info.value
-        # a default-horizon mission reserves ~0.063 solver-s/s: one fits in 0.1, two do not
+        # a new default-horizon mission reserves ~0.105 solver-s/s: one fits in 0.12, two not
         assert submit_request(session, quick_mission("first", "v1")).state == "accepted"
         with pytest.raises(SubmitError) as info:
             submit_request(session, quick_mission("second", "v2"))
         reply = info.value.reply
         assert isinstance(reply, ErrorReply) and reply.code == "busy"
-        assert "capacity is 0.1 solver-s/s" in reply.message
+        assert "capacity is 0.12 solver-s/s" in reply.message
     finally:
         session.close()
 

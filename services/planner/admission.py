@@ -6,9 +6,12 @@ other work does not make every mission look dearer), ``period`` its replan perio
 time and
 ``speed`` how fast its vehicle's clock runs against the wall clock (a fleet at ``--speed K``
 makes every mission K times dearer; learnt from the telemetry's ``t_s`` against arrival times).
-Each planner has a ``capacity()`` in the same unit (its workers × the share of a core each may
-use). A new mission is admitted when the reservations of the missions this planner owns plus
-the new one's stay within the capacity; otherwise the planner answers ``busy``.
+Each planner has a ``capacity()`` in the same unit: its workers × the share of a core each may
+use, × the share of the CPU its workers actually get (CPU time over wall time of their replans,
+a moving average: on a machine other work keeps busy, a replan of 20 ms of CPU took 100 ms of
+wall time, and the planner admits that much less). A new mission is admitted when the
+reservations of the missions this planner owns plus the new one's stay within the capacity;
+otherwise the planner answers ``busy``.
 
 A mission's reservation (its *budget*) is its expected cost times ``headroom``: predicted from
 its horizon nodes and planned zones before it has flown (scaled by what this planner's earlier
@@ -38,6 +41,11 @@ DEGRADE_FACTOR = 1.5
 """A degraded mission's replan period grows by this factor per step."""
 EWMA = 0.2
 """Weight of the newest replan in a mission's measured job time."""
+SHARE_EWMA = 0.05
+"""Weight of the newest replan in the CPU share the workers get (slow: the capacity follows
+the machine, not one replan)."""
+MIN_SHARE = 0.1
+"""The capacity never falls below this share of the configured one."""
 SPEED_WINDOW_S = 1.0
 """Wall seconds of telemetry over which a vehicle's clock speed is measured."""
 DEFAULT_NODES = 24
@@ -49,21 +57,26 @@ class AdmissionSettings:
     """How a planner prices missions (typed settings, passed in)."""
 
     workers: int = 2
-    utilisation: float = 0.5
+    utilisation: float = 0.6
     """Share of one core each worker's solves may use: the rest is left for the vehicles,
     the router, other services on the machine, and timing noise."""
     capacity_s_per_s: float | None = None
     """Capacity in solver-seconds per second; None: ``workers × utilisation``."""
-    prior_job_s: float = 0.010
+    prior_job_s: float = 0.013
     """Worker CPU time of one replan of a default-horizon mission on a map with few zones
-    (8.1–8.9 ms median measured on this machine kind, every 4th with a route candidate)."""
+    (11.4–14.2 ms mean over five load-benchmark flights offline: median 8.5–9.4 ms, p90
+    18–26 ms near the target)."""
     prior_node_job_s: float = 0.00035
     """... and per horizon node beyond ``DEFAULT_NODES`` (16.8 ms at 48 nodes, 28.9 at 80)."""
     prior_zone_job_s: float = 0.000017
     """... and per planned no-fly zone (the rollout checks: 31.7 ms at 1,000 zones, 187 at
     10,000)."""
-    headroom: float = 1.5
-    """A mission's budget is its expected cost times this."""
+    headroom: float = 1.3
+    """A mission's budget is its expected cost times this (a default flight's mean replan is
+    1.1–1.3 times that of its first eight)."""
+    probation: float = 1.5
+    """... and, until its own replans have set it, times this too (a burst of new missions
+    is admitted on a prior, before the machine has shown what they cost)."""
     calibrate_solves: int = 8
     """The budget is set from the mission's own first this-many replans."""
     overrun: float = 1.5
@@ -141,11 +154,22 @@ class AdmissionControl:
         """Measured / predicted job time of this planner's calibrated missions (EWMA)."""
         self._fleet_speed: dict[str, float] = {}
         """Last measured clock speed per mission (kept after the mission ends, bounded)."""
+        self._share = 1.0
+        """CPU time over wall time of the workers' replans (moving average)."""
 
     # ------------------------------------------------------------------ figures
     def capacity(self) -> float:
-        """Solver-seconds per second this planner may spend."""
+        """Solver-seconds per second this planner may spend: the configured capacity times the
+        CPU share its workers get."""
+        return self.settings.capacity() * self._share
+
+    def configured_capacity(self) -> float:
+        """The capacity the planner was given (workers × utilisation, or ``capacity_s_per_s``)."""
         return self.settings.capacity()
+
+    def cpu_share(self) -> float:
+        """CPU time over wall time of the workers' replans (1: the machine is theirs)."""
+        return self._share
 
     def admitted_cost(self) -> float:
         """Solver-seconds per second reserved by the missions this planner flies."""
@@ -170,7 +194,7 @@ class AdmissionControl:
                          "budget_job_ms": round(1e3 * m.budget_job_s, 2),
                          "period_s": m.period_s, "speed": round(m.speed, 3)}
                    for mid, m in self._missions.items()}
-            return {"capacity": self.capacity(),
+            return {"capacity": self.capacity(), "cpu_share": round(self._share, 3),
                     "admitted": round(sum(m.reserved for m in self._missions.values()), 4),
                     "measured": round(sum(m.measured for m in self._missions.values()), 4),
                     "missions": per}
@@ -198,8 +222,9 @@ class AdmissionControl:
         """The price of a new mission (not yet admitted)."""
         job = self.predict_job_s(planned, nodes)
         period = planned.planner.replan_period_s
+        s = self.settings
         return MissionCost(mission_id=planned.mission_id, predicted_job_s=job,
-                           budget_job_s=job * self.settings.headroom, period_s=period,
+                           budget_job_s=job * s.headroom * s.probation, period_s=period,
                            base_period_s=period, speed=self.fleet_speed())
 
     def admit(self, quote: MissionCost) -> str | None:
@@ -255,12 +280,16 @@ class AdmissionControl:
             m.anchor = (t_s, wall_s)
             self._fleet_speed[mission_id] = m.speed
 
-    def observe_replan(self, mission_id: str, job_s: float, wall_window_s: float | None = None
-                       ) -> Decision:
-        """One replan took ``job_s`` of worker time; ``wall_window_s`` is the wall time its
-        result had before the next replan was due. Returns what the mission must do."""
+    def observe_replan(self, mission_id: str, job_s: float, wall_window_s: float | None = None,
+                       wall_s: float | None = None) -> Decision:
+        """One replan took ``job_s`` of worker CPU time (``wall_s`` of wall time);
+        ``wall_window_s`` is the wall time its result had before the next replan was due.
+        Returns what the mission must do."""
         s = self.settings
         with self._lock:
+            if wall_s is not None and wall_s > 0.0:
+                share = min(1.0, max(MIN_SHARE, job_s / wall_s))
+                self._share = (1 - SHARE_EWMA) * self._share + SHARE_EWMA * share
             m = self._missions.get(mission_id)
             if m is None:
                 return Decision("ok", 0.0)
@@ -273,8 +302,9 @@ class AdmissionControl:
                 m.calibrated = True
                 ratio = m.measured_job_s / max(1e-9, m.predicted_job_s)
                 self._ratio = ratio if self._ratio is None else 0.7 * self._ratio + 0.3 * ratio
-                # the budget follows the measurement (as long as the planner can afford it)
-                wanted = m.measured_job_s * s.headroom
+                # the budget follows the measurement (as long as the planner can afford it);
+                # not below the prior: the first replans fly the easy straight leg
+                wanted = max(m.measured_job_s, m.predicted_job_s) * s.headroom
                 if wanted <= m.budget_job_s or self._affords(m, wanted):
                     m.budget_job_s = wanted
                     return Decision("ok", m.period_s)

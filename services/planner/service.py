@@ -615,7 +615,8 @@ class PlannerService:
         if not result.get("built"):
             speed = self.admission.speed_of(mid)
             decision = self.admission.observe_replan(
-                mid, float(result.get("job_s", 0.0)), wall_window_s(m.period_s, speed))
+                mid, float(result.get("job_s", 0.0)), wall_window_s(m.period_s, speed),
+                wall_s=float(result.get("wall_s", 0.0)) or None)
         if decision is not None and decision.verdict == "failed":
             self._finish(m, "failed", decision.reason,
                          error=ErrorReply(code="busy", mission_id=mid, message=decision.reason))
@@ -638,8 +639,11 @@ class PlannerService:
                 self.counters["deadline_misses"] += 1
                 log.warning(
                     "mission %s: replan deadline missed: plan for t = %.2f s ready at t = %.2f s"
-                    " (dispatch to result %.0f ms wall, solve %.1f ms)", mid, t0, now_t,
-                    (time.monotonic() - m.in_flight_wall) * 1e3, stats.solve_ms)
+                    " (dispatch to result %.0f ms wall; in the worker %.0f ms wall, %.0f ms CPU;"
+                    " solve %.1f ms)", mid, t0, now_t,
+                    (time.monotonic() - m.in_flight_wall) * 1e3,
+                    1e3 * float(result.get("wall_s", 0.0)), 1e3 * float(result.get("job_s", 0.0)),
+                    stats.solve_ms)
             m.solve_ms.append(stats.solve_ms)
             if stats.fallback:
                 m.fallbacks += 1
@@ -773,7 +777,7 @@ class PlannerService:
         """Missions admitted at a clock speed their fleet turned out not to run at: while the
         reservations exceed the capacity, the newest that have not taken off are withdrawn
         (``busy``); flying missions are never dropped for cost."""
-        cap = self.admission.capacity()
+        cap = self.admission.configured_capacity()  # not the CPU share: it comes and goes
         used = self.admission.admitted_cost()
         if used <= cap * 1.001:
             return []
