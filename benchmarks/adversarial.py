@@ -46,7 +46,7 @@ from services.bus.session import open_client
 from services.client import MissionFollower, SubmitError, submit
 
 TOLERANCE = 0.05
-ORDINARY_GAP_S = 1.0
+ORDINARY_GAP_S = 2.0
 """Wall seconds between the ordinary submissions (the issue's eight came within 30 s)."""
 STRANGE_DEADLINE_S = 10.0
 
