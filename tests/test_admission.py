@@ -56,14 +56,14 @@ def doc(**paths: object) -> dict[str, object]:
 def test_envelope_figures_are_the_gtm_models() -> None:
     """The mirrored figures are the simulator's: the trim airspeed, the fits' α limit reached
     at GTM_ALPHA_MAX_AIRSPEED_M_S in level flight, and the bank/altitude law of the bound."""
-    from planners.longitudinal.model import TRIM_AIRSPEED_M_S, trim
     from simulator.aircraft import GTM_AIRSPEED_RANGE_M_S, froude_scale
+    from simulator.control.model import TRIM_AIRSPEED_M_S, trim
     from simulator.gtm import IALPHA, GtmParams
 
     p = GtmParams()
-    assert GTM_TRIM_AIRSPEED_M_S == pytest.approx(TRIM_AIRSPEED_M_S)
-    assert (AIRSPEED_MIN_M_S, AIRSPEED_MAX_M_S) == pytest.approx(
-        (GTM_AIRSPEED_RANGE_M_S[0] * 23.15 / TRIM_AIRSPEED_M_S, GTM_AIRSPEED_RANGE_M_S[1]))
+    assert math.isclose(GTM_TRIM_AIRSPEED_M_S, TRIM_AIRSPEED_M_S)
+    assert math.isclose(AIRSPEED_MIN_M_S, GTM_AIRSPEED_RANGE_M_S[0] * 23.15 / TRIM_AIRSPEED_M_S)
+    assert math.isclose(AIRSPEED_MAX_M_S, GTM_AIRSPEED_RANGE_M_S[1])
     level = trim(p, "plant", GTM_ALPHA_MAX_AIRSPEED_M_S, ENVELOPE_ALTITUDE_M)
     assert math.degrees(level.x[IALPHA]) == pytest.approx(GTM_FIT_ALPHA_MAX_DEG, abs=0.01)
     for bank, alt in ((30.0, 243.84), (45.0, 243.84), (60.0, 243.84), (45.0, 2000.0)):
@@ -110,10 +110,10 @@ def test_the_envelope_admits_the_papers_aircraft_and_the_t2() -> None:
 
 # -- the planner's physical validation ---------------------------------------------------------
 def test_node_step_mirrors_the_skytether_nlp() -> None:
-    from planners.trajectory import skytether_nlp
+    from planners.trajectory.options import NlpOptions
 
-    assert SKYTETHER_NODE_STEP_S == skytether_nlp.NODE_STEP_S
-    assert skytether_nlp.HORIZON_FACTOR == 1.0
+    assert NlpOptions().node_step_s == SKYTETHER_NODE_STEP_S
+    assert NlpOptions().horizon_factor == 1.0
     assert horizon_nodes(default_mission()) == (24, 0.25)
 
 

@@ -37,8 +37,8 @@ from schemas import ErrorReply, MissionRequest, NoFlyZone
 from schemas.messages import ErrorCode
 
 SKYTETHER_NODE_STEP_S = 0.25
-"""The ``skytether`` NLP's node step Δ (planners/trajectory/skytether_nlp.py ``NODE_STEP_S``;
-mirrored so that admission does not import CasADi, and tested equal)."""
+"""The ``skytether`` NLP's node step Δ (``planners.trajectory.options.NlpOptions.node_step_s``,
+its horizon factor 1; mirrored so that admission does not import CasADi, and tested equal)."""
 
 
 @dataclass(frozen=True)
