@@ -31,6 +31,7 @@ from schemas.mission import (
     VehicleSpec,
     WindSpec,
 )
+from schemas.planners import MissionCopy, PlannerLoad
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -45,6 +46,7 @@ __all__ = [
     "FieldProblem",
     "GeodeticOrigin",
     "HorizonState",
+    "MissionCopy",
     "MissionMap",
     "MissionMetrics",
     "MissionRecord",
@@ -53,6 +55,7 @@ __all__ = [
     "NoFlyZone",
     "ObjectiveWeights",
     "Plan",
+    "PlannerLoad",
     "PlannerSettings",
     "Point2",
     "SolveStats",
@@ -76,5 +79,7 @@ EXPORTED_MODELS: dict[str, type[BaseModel]] = {
     "MissionMetrics": MissionMetrics,
     "ConsoleCommand": ConsoleCommand,
     "ConsoleReply": ConsoleReply,
+    "PlannerLoad": PlannerLoad,
+    "MissionCopy": MissionCopy,
 }
 """Models whose JSON Schema is committed under ``schemas/json/``."""

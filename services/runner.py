@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+import secrets
 import signal
 import socket
 import sys
@@ -36,7 +37,10 @@ def stop_event_on_signals() -> threading.Event:
 
 
 def default_instance(role: str) -> str:
-    return f"{role}-{socket.gethostname().split('.')[0]}-{os.getpid()}"
+    """``role-host-pid-xxxx``: unique per process start. A container restarted in place keeps its
+    host name and often its pid (1); the random tail keeps the restarted process from being
+    taken for the one that died (its successors have already taken its missions over)."""
+    return f"{role}-{socket.gethostname().split('.')[0]}-{os.getpid()}-{secrets.token_hex(2)}"
 
 
 def serve_forever(
@@ -69,13 +73,16 @@ def serve_forever(
         session.close()
 
 
-def run_router(listen: str, config_file: str | None) -> int:
-    """A Zenoh router: a Python session in router mode (zenohd's role), until SIGTERM."""
+def run_router(listen: str, config_file: str | None, connect: str | None = None) -> int:
+    """A Zenoh router: a Python session in router mode (zenohd's role), until SIGTERM; with
+    ``connect``, a member of a mesh with those routers."""
     setup_logging("router")
     stop = stop_event_on_signals()
-    session = open_router(listen, config_file)
+    session = open_router(listen, config_file, connect)
     try:
-        print(f"router listening on {listen}", file=sys.stderr, flush=True)
+        mesh = f", mesh peers {connect}" if connect else ""
+        print(f"router {session.info.zid()} listening on {listen}{mesh}", file=sys.stderr,
+              flush=True)
         while not stop.wait(0.5):
             pass
         return 0

@@ -13,6 +13,8 @@ PLAN_ANY = f"{ROOT}/missions/*/plan"
 TELEMETRY_ANY = f"{ROOT}/vehicles/*/telemetry"
 ALIVE_ANY = f"{ROOT}/alive/**"
 EXPORT_ANY = f"{ROOT}/export/*"
+LOAD_ANY = f"{ROOT}/planners/*/load"
+MISSION_COPIES_ANY = f"{ROOT}/planners/*/missions"
 
 MAX_PAYLOAD_BYTES = 1 << 20
 """Larger payloads are refused with ``payload_too_large``."""
@@ -42,6 +44,18 @@ def telemetry(vehicle_id: str) -> str:
 
 def alive(role: str, instance: str) -> str:
     return f"{ROOT}/alive/{role}/{instance}"
+
+
+def planner_load(planner_id: str) -> str:
+    return f"{ROOT}/planners/{planner_id}/load"
+
+
+def planner_assign(planner_id: str) -> str:
+    return f"{ROOT}/planners/{planner_id}/assign"
+
+
+def planner_missions(planner_id: str) -> str:
+    return f"{ROOT}/planners/{planner_id}/missions"
 
 
 def export(mission_id: str) -> str:

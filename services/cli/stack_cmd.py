@@ -10,7 +10,7 @@ from typing import Any
 
 import zenoh
 
-from services.bus.session import default_endpoint
+from services.bus.session import DEFAULT_ENDPOINT
 from services.cli.common import CliError, handles_errors, load_model, print_json
 from services.follow import follow
 from services.runner import default_instance, run_router, serve_forever
@@ -23,7 +23,7 @@ docs/benchmarks.md); past that, `busy` instead of silently late plans."""
 
 
 def _router(args: argparse.Namespace) -> int:
-    return run_router(args.listen, args.config)
+    return run_router(args.listen, args.config, args.connect)
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -32,12 +32,16 @@ def _serve(args: argparse.Namespace) -> int:
 
     def build(session: zenoh.Session, stop: threading.Event) -> Any:
         if name == "planner":
+            from services.planner.placement import PlacementSettings
             from services.planner.service import PlannerService
 
             limit = args.max_missions
             if limit is None:
                 limit = MISSIONS_PER_WORKER * args.workers
-            svc = PlannerService(session, instance, workers=args.workers, max_missions=limit)
+            placement = PlacementSettings(balance=args.placement == "balanced",
+                                          epsilon=args.epsilon)
+            svc = PlannerService(session, instance, workers=args.workers, max_missions=limit,
+                                 placement=placement)
             svc.start()
             return svc.stop
         if name == "vehicle":
@@ -163,13 +167,15 @@ def _down(args: argparse.Namespace) -> int:
     return 0
 
 
-def _endpoint(args: argparse.Namespace) -> str:
+def _endpoint(args: argparse.Namespace) -> str | None:
+    """--connect, else the local stack's, else None: $SKYTETHER_ZENOH_CONNECT, the config
+    file's endpoints or the loopback default (services.bus.session.client_endpoints)."""
     if args.connect:
         return str(args.connect)
     from services.stack import read_stack
 
     stack = read_stack()
-    return str(stack["endpoint"]) if stack else default_endpoint()
+    return str(stack["endpoint"]) if stack else None
 
 
 @handles_errors
@@ -286,6 +292,7 @@ def register(sub: Any) -> None:
     r = sub.add_parser("router", help="a Zenoh router (a Python session in router mode)")
     r.add_argument("--listen", default="tcp/127.0.0.1:7447", help="endpoint to listen on")
     r.add_argument("--config", help="Zenoh config file (json5)")
+    r.add_argument("--connect", help="the other routers of the mesh, comma-separated endpoints")
     r.set_defaults(func=_router)
 
     s = sub.add_parser(
@@ -293,7 +300,8 @@ def register(sub: Any) -> None:
     s.add_argument("name", choices=SERVICES)
     s.add_argument(
         "--connect",
-        help=f"router endpoint (default {default_endpoint()}, or $SKYTETHER_ZENOH_CONNECT)",
+        help="router endpoints, comma-separated: the nearest first, the others as fall-backs "
+        f"(default $SKYTETHER_ZENOH_CONNECT, the config file's, or {DEFAULT_ENDPOINT})",
     )
     s.add_argument("--config", help="Zenoh config file (json5) for the session")
     s.add_argument("--instance", help="instance name on the bus (default role-host-pid)")
@@ -305,6 +313,15 @@ def register(sub: Any) -> None:
         help=f"planner: missions flown at once before new ones get `busy` (default "
         f"{MISSIONS_PER_WORKER} per worker)",
     )
+    s.add_argument(
+        "--placement",
+        choices=("balanced", "primary"),
+        default="balanced",
+        help="planner: place new missions by rendezvous hashing with bounded loads, or on the "
+        "rendezvous owner alone (busy when it is full)",
+    )
+    s.add_argument("--epsilon", type=float, default=0.25,
+                   help="planner: load bound of balanced placement, (1 + ε) × mean utilisation")
     s.add_argument("--speed", type=float, default=1.0, help="vehicle: ×real time")
     s.add_argument(
         "--model",
@@ -363,7 +380,8 @@ def register(sub: Any) -> None:
         else:
             c.add_argument("mission_id")
             c.set_defaults(func=_abort)
-        c.add_argument("--connect", help="router endpoint (default: the stack's, or 7447)")
+        c.add_argument("--connect", help="router endpoints, comma-separated (default: the "
+                       "stack's, $SKYTETHER_ZENOH_CONNECT, the config file's, or 7447)")
         c.add_argument("--config", help="Zenoh config file (json5), e.g. with credentials")
         c.add_argument("--json", action="store_true", help="print JSON")
 

@@ -4,11 +4,15 @@ Closed loop over the bus: every ``replan_period_s`` of mission time (as stamped 
 telemetry) the owning planner solves the connectivity NLP from the latest telemetry in a worker
 process and publishes a Plan. All mission state is rebuilt from the bus (the request, the plans,
 the statuses and the telemetry that every planner receives), so any live planner can take a
-mission over when its owner disappears (see ownership.py).
+mission over when its owner disappears (see ownership.py). A new mission is placed by its
+primary on the first planner of its ranking with room, balancing published loads
+(placement.py, load.py); a planner joining the bus first copies the missions in flight from the
+others, so it can succeed any of them.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import math
@@ -28,10 +32,12 @@ from schemas import (
     TERMINAL_STATES,
     ErrorReply,
     HorizonState,
+    MissionCopy,
     MissionRecord,
     MissionRequest,
     MissionStatus,
     Plan,
+    PlannerLoad,
     SolveStats,
     Telemetry,
     Waypoint,
@@ -48,7 +54,9 @@ from services.bus.codec import (
 )
 from services.bus.session import connected
 from services.gcwatch import watch_gc
+from services.planner.load import LoadModel, MissionCount, describe, fits, snapshot
 from services.planner.ownership import owner, ranking
+from services.planner.placement import LoadView, PlacementSettings, candidates
 from services.planner.workers import SolverPool
 
 log = logging.getLogger("skytether.planner")
@@ -64,6 +72,10 @@ RESEND_FIRST_PLAN_S = 1.0
 """A waiting vehicle that has not taken off this long after a plan gets the plan again."""
 KEEP_FINISHED = 1000
 """Finished missions kept for the record queryable."""
+PENDING_TIMEOUT_S = 30.0
+"""A submission seen but never placed (its primary died before answering) is forgotten."""
+COPY_TIMEOUT_S = 2.0
+"""How long a starting planner waits for the others' copies of the missions in flight."""
 
 
 @dataclass
@@ -86,6 +98,9 @@ class Mission:
     first_plan_wall: float | None = None
     prepared: bool = False
     last_plan_sent_wall: float = 0.0
+    assigned: str | None = None
+    """The planner placement put the mission on (None while its primary is placing it)."""
+    registered_wall: float = field(default_factory=time.monotonic)
 
     @property
     def terminal(self) -> bool:
@@ -94,11 +109,24 @@ class Mission:
 
 class PlannerService:
     def __init__(
-        self, session: zenoh.Session, instance: str, *, workers: int = 2, max_missions: int = 10
+        self,
+        session: zenoh.Session,
+        instance: str,
+        *,
+        workers: int = 2,
+        max_missions: int = 10,
+        load: LoadModel | None = None,
+        placement: PlacementSettings = PlacementSettings(),
     ) -> None:
         self.session = session
         self.instance = instance
         self.max_missions = max_missions
+        self.load: LoadModel = load or MissionCount(max_missions, self._active_count)
+        self.placement = placement
+        self.loads: dict[str, LoadView] = {}
+        self._load_sequence = 0
+        self._load_published = 0.0
+        self._early: OrderedDict[str, MissionStatus] = OrderedDict()
         self.pool = SolverPool(workers)
         self.lock = threading.RLock()
         self.missions: OrderedDict[str, Mission] = OrderedDict()
@@ -112,6 +140,8 @@ class PlannerService:
             "solves": 0,
             "fallbacks": 0,
             "worker_errors": 0,
+            "placed_elsewhere": 0,
+            "assigned_here": 0,
         }
         self._decls: list[Any] = []
         self._stop = threading.Event()
@@ -129,11 +159,16 @@ class PlannerService:
             s.declare_subscriber(keys.TELEMETRY_ANY, self._on_telemetry),
             s.declare_subscriber(keys.PLAN_ANY, self._on_plan),
             s.declare_subscriber(keys.STATUS_ANY, self._on_status),
+            s.declare_subscriber(keys.LOAD_ANY, self._on_load),
+            s.declare_queryable(keys.planner_assign(self.instance), self._on_assign),
+            s.declare_queryable(keys.planner_missions(self.instance), self._on_copies_query),
             s.liveliness().declare_subscriber(
                 f"{keys.ROOT}/alive/planner/*", self._on_alive, history=True
             ),
-            s.liveliness().declare_token(keys.alive("planner", self.instance)),
         ]
+        self._copy_missions()  # before the token: a live planner knows every mission in flight
+        self._decls.append(s.liveliness().declare_token(keys.alive("planner", self.instance)))
+        self._publish_load()
         self._watchdog.start()
         watch_gc(log)
         log.info("planner %s ready", self.instance)
@@ -148,9 +183,18 @@ class PlannerService:
         self.pool.shutdown()
 
     # ----------------------------------------------------------------- ownership
-    def owns(self, mission_id: str) -> bool:
+    def owner_of(self, mission_id: str) -> str | None:
+        """The planner that answers for a mission: the one it was placed on while that one is
+        live, else the rendezvous owner of the live set (the primary of a new submission, the
+        successor of a planner that left)."""
         with self.lock:
-            return owner(mission_id, self.live) == self.instance
+            m = self.missions.get(mission_id)
+            if m is not None and m.assigned is not None and m.assigned in self.live:
+                return m.assigned
+            return owner(mission_id, self.live)
+
+    def owns(self, mission_id: str) -> bool:
+        return self.owner_of(mission_id) == self.instance
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         pid = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -159,12 +203,14 @@ class PlannerService:
                 self.live.add(pid)
             else:
                 self.live.discard(pid)
+                self.loads.pop(pid, None)
             self.live.add(self.instance)
             taken = [
                 m
                 for mid, m in self.missions.items()
                 if not m.terminal
-                and owner(mid, self.live) == self.instance
+                and m.assigned is not None
+                and self.owns(mid)
                 and m.status.planner_id != self.instance
             ]
         for m in taken:
@@ -182,6 +228,7 @@ class PlannerService:
             )
             tel = m.telemetry
         self._publish_status(m.status, m)
+        self._publish_load()
         if tel is None:
             self._dispatch(
                 m,
@@ -229,7 +276,6 @@ class PlannerService:
                     ),
                     mid,
                 )
-            mine = owner(mid, self.live) == self.instance
             if unflyable is not None:
                 return (
                     None,
@@ -237,23 +283,9 @@ class PlannerService:
                                message=unflyable),
                     mid,
                 )
-            active = sum(
-                1
-                for m in self.missions.values()
-                if not m.terminal and m.status.planner_id == self.instance
-            )
-            if mine and active >= self.max_missions:
-                return (
-                    None,
-                    ErrorReply(
-                        code="busy",
-                        mission_id=mid,
-                        message=f"planner {self.instance} is flying {active} "
-                        f"missions (limit {self.max_missions}); "
-                        f"retry later or add a planner",
-                    ),
-                    mid,
-                )
+            early = self._early.pop(mid, None)
+            if early is not None and early.state == "rejected":
+                return None, early.error, mid  # refused by its primary before we saw it
             status = MissionStatus(
                 mission_id=mid,
                 state="accepted",
@@ -261,10 +293,23 @@ class PlannerService:
                 warnings=req.warnings(),
             )
             self.missions[mid] = Mission(
-                request=req, request_json=req.model_dump_json(), status=status
+                request=req,
+                request_json=req.model_dump_json(),
+                status=early or status,
+                assigned=early.planner_id if early is not None else None,
             )
             self._trim()
         return status, None, mid
+
+    def _active_count(self) -> int:
+        with self.lock:
+            return sum(
+                1
+                for m in self.missions.values()
+                if not m.terminal
+                and m.assigned is not None
+                and m.status.planner_id == self.instance
+            )
 
     def _trim(self) -> None:
         finished = [mid for mid, m in self.missions.items() if m.terminal]
@@ -272,14 +317,174 @@ class PlannerService:
             del self.missions[mid]
 
     def _standby(self, mission_id: str) -> None:
-        """Build the planner of a mission this planner would take over (warm fail-over)."""
+        """Build the planner of a mission this planner would take over (warm fail-over): its
+        successor once it is placed, the first two of its ranking before."""
         with self.lock:
             m = self.missions.get(mission_id)
-            order = ranking(mission_id, self.live)
-            if m is None or m.terminal or m.prepared or self.instance not in order[:2]:
+            if m is None or m.terminal or m.prepared:
+                return
+            order = [p for p in ranking(mission_id, self.live) if p != m.assigned]
+            if self.instance not in order[: 1 if m.assigned is not None else 2]:
                 return
             m.prepared = True
         self.pool.prepare(mission_id, m.request_json)
+
+    # ----------------------------------------------------------------- placement
+    def _place(self, status: MissionStatus) -> tuple[MissionStatus | None, ErrorReply | None]:
+        """As the primary: put a registered mission on the first candidate that takes it."""
+        mid = status.mission_id
+        with self.lock:
+            m = self.missions[mid]
+            loads = dict(self.loads)
+            loads[self.instance] = LoadView(self.load.admitted_cost(), self.load.capacity())
+            cost = self.load.cost_of(m.request)
+            order = candidates(mid, self.live, loads, cost, self.placement)
+        refusals: list[str] = []
+        for pid in order:
+            if pid == self.instance:
+                with self.lock:
+                    if fits(self.load, m.request):
+                        m.assigned = self.instance
+                        m.status = status.model_copy(update={"planner_id": self.instance})
+                        return m.status, None
+                refusals.append(describe(self.load, self.instance))
+                continue
+            placed, why = self._ask(pid, m)
+            if placed is not None:
+                with self.lock:
+                    m.assigned = pid
+                    m.status = placed
+                self.counters["placed_elsewhere"] += 1
+                return placed, None
+            refusals.append(why)
+        return None, ErrorReply(
+            code="busy",
+            mission_id=mid,
+            message="every planner is full (" + "; ".join(refusals) + "); retry later or add a "
+            "planner",
+        )
+
+    def _ask(self, pid: str, m: Mission) -> tuple[MissionStatus | None, str]:
+        """Ask planner ``pid`` to take a mission: its accepted status, or why not."""
+        replies = self.session.get(
+            keys.planner_assign(pid),
+            payload=m.request_json.encode(),
+            encoding=JSON,
+            timeout=self.placement.assign_timeout_s,
+        )
+        for reply in replies:
+            if reply.ok is not None:
+                try:
+                    return decode(payload_bytes(reply.ok.payload), MissionStatus), ""
+                except BadMessage:
+                    return None, f"planner {pid} answered garbage"
+            try:
+                err = reply.err
+                assert err is not None
+                return None, decode(payload_bytes(err.payload), ErrorReply).message
+            except (AssertionError, BadMessage):
+                return None, f"planner {pid} refused"
+        return None, f"planner {pid} did not answer"
+
+    def _on_assign(self, query: zenoh.Query) -> None:
+        """A primary asks this planner to fly a mission: accepted, or ``busy`` if it is full."""
+        try:
+            req = decode(payload_bytes(query.payload), MissionRequest)
+        except BadMessage as bad:
+            query.reply_err(encode(bad.reply), encoding=JSON)
+            return
+        mid = req.mission_id
+        with self.lock:
+            m = self.missions.get(mid)
+            error = None
+            if m is not None and (m.assigned is not None or m.terminal):
+                error = ErrorReply(code="duplicate_mission", mission_id=mid, field="mission_id",
+                                   message=f"mission {mid!r} is already placed")
+            elif not fits(self.load, req):
+                error = ErrorReply(code="busy", mission_id=mid,
+                                   message=describe(self.load, self.instance))
+            if error is None:
+                status = MissionStatus(mission_id=mid, state="accepted",
+                                       planner_id=self.instance, warnings=req.warnings())
+                if m is None:
+                    m = Mission(request=req, request_json=req.model_dump_json(), status=status)
+                    self.missions[mid] = m
+                    self._trim()
+                m.assigned, m.status = self.instance, status
+                self.counters["assigned_here"] += 1
+        if error is not None:
+            query.reply_err(encode(error), encoding=JSON)
+            return
+        query.reply(keys.planner_assign(self.instance), encode(status), encoding=JSON)
+        self._accepted(status)
+
+    # ----------------------------------------------------------------- load and copies
+    def _publish_load(self) -> None:
+        with self.lock:
+            self._load_sequence += 1
+            msg = snapshot(self.load, self.instance, self._load_sequence, self._active_count())
+            self._load_published = time.monotonic()
+        self.session.put(keys.planner_load(self.instance), encode(msg), encoding=JSON)
+
+    def _on_load(self, sample: zenoh.Sample) -> None:
+        msg = decode_sample(sample, PlannerLoad, self.counters)
+        if msg is None or msg.planner_id == self.instance:
+            return
+        with self.lock:
+            if msg.planner_id in self.live:
+                self.loads[msg.planner_id] = LoadView(msg.admitted, msg.capacity)
+
+    def _on_copies_query(self, query: zenoh.Query) -> None:
+        """Copies of the missions this planner flies, for a planner that is starting."""
+        with self.lock:
+            copies = [
+                MissionCopy(
+                    record=MissionRecord(request=m.request, status=m.status,
+                                         last_plan=m.last_plan),
+                    assigned_planner_id=m.assigned,
+                    sequence_seen=m.sequence_seen,
+                    track=list(m.samples),
+                    solve_ms=list(m.solve_ms),
+                    fallbacks=m.fallbacks,
+                    deadline_misses=m.deadline_misses,
+                )
+                for mid, m in self.missions.items()
+                if not m.terminal and m.assigned is not None and self.owns(mid)
+            ]
+        for c in copies:
+            query.reply(keys.planner_missions(self.instance), encode(c), encoding=JSON)
+
+    def _copy_missions(self) -> None:
+        """Copy the missions in flight from the live planners (before this one is live)."""
+        copied = 0
+        for reply in self.session.get(keys.MISSION_COPIES_ANY, timeout=COPY_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                c = decode(payload_bytes(reply.ok.payload), MissionCopy)
+            except BadMessage:
+                continue
+            req = c.record.request
+            with self.lock:
+                if req.mission_id in self.missions:
+                    continue
+                self.missions[req.mission_id] = Mission(
+                    request=req,
+                    request_json=req.model_dump_json(),
+                    status=c.record.status,
+                    last_plan=c.record.last_plan,
+                    sequence_seen=c.sequence_seen,
+                    samples=list(c.track),
+                    solve_ms=list(c.solve_ms),
+                    fallbacks=c.fallbacks,
+                    deadline_misses=c.deadline_misses,
+                    assigned=c.assigned_planner_id,
+                    telemetry_wall=time.monotonic(),
+                )
+                copied += 1
+            self._standby(req.mission_id)
+        if copied:
+            log.info("planner %s copied %d missions in flight", self.instance, copied)
 
     def _receive(self, raw: bytes) -> tuple[MissionStatus | None, ErrorReply | None] | None:
         """A submission by get or put: registered everywhere, answered by its owner only.
@@ -289,9 +494,14 @@ class PlannerService:
         status, error, key = self._admit(raw)
         if status is not None:
             self._standby(status.mission_id)
-        if not self.owns(key):
-            return None  # the owner answers; a submission is answered once
+        with self.lock:
+            primary = owner(key, self.live)
+        if primary != self.instance:
+            return None  # the primary answers (not the planner it placed the mission on)
         self.counters["submitted"] += 1
+        if error is None:
+            assert status is not None
+            status, error = self._place(status)
         if error is not None:
             self.counters["rejected"] += 1
         return status, error
@@ -303,10 +513,13 @@ class PlannerService:
         status, error = answer
         if error is not None:
             query.reply_err(encode(error), encoding=JSON)
+            if error.code == "busy" and error.mission_id:  # the others forget it too
+                self._publish_rejected(error)
             return
         assert status is not None
         query.reply(keys.SUBMIT, encode(status), encoding=JSON)
-        self._accepted(status)
+        if status.planner_id == self.instance:
+            self._accepted(status)
 
     def _on_request_put(self, sample: zenoh.Sample) -> None:
         answer = self._receive(payload_bytes(sample.payload))
@@ -315,22 +528,32 @@ class PlannerService:
         status, error = answer
         if error is not None:
             if error.mission_id and error.code != "duplicate_mission":
-                rej = MissionStatus(
-                    mission_id=error.mission_id,
-                    state="rejected",
-                    reason=error.message,
-                    error=error,
-                    planner_id=self.instance,
-                )
-                self.session.put(keys.status(error.mission_id), encode(rej), encoding=JSON)
+                self._publish_rejected(error)
             else:  # no readable id, or a duplicate: the existing mission's status stays clean
                 self.session.put(keys.ERRORS, encode(error), encoding=JSON)
             return
         assert status is not None
-        self._accepted(status)
+        if status.planner_id == self.instance:
+            self._accepted(status)
+
+    def _publish_rejected(self, error: ErrorReply) -> None:
+        assert error.mission_id is not None
+        rej = MissionStatus(
+            mission_id=error.mission_id,
+            state="rejected",
+            reason=error.message,
+            error=error,
+            planner_id=self.instance,
+        )
+        with self.lock:
+            m = self.missions.get(error.mission_id)
+            if m is not None and m.assigned is None:
+                del self.missions[error.mission_id]
+        self.session.put(keys.status(error.mission_id), encode(rej), encoding=JSON)
 
     def _accepted(self, status: MissionStatus) -> None:
         self._publish_status(status)
+        self._publish_load()
         m = self.missions[status.mission_id]
         s = m.request.start
         self._dispatch(m, (s.x_m, s.y_m, math.radians(s.heading_deg), 0.0), 0.0)
@@ -386,12 +609,23 @@ class PlannerService:
             return
         with self.lock:
             m = self.missions.get(st.mission_id)
-            if m is None or st.planner_id == self.instance:
+            if m is None:
+                if st.state in ("accepted", "rejected") and st.planner_id != self.instance:
+                    self._early[st.mission_id] = st  # its submission has not reached us yet
+                    while len(self._early) > KEEP_FINISHED:
+                        self._early.popitem(last=False)
                 return
-            if st.state == "rejected" and m.status.state == "accepted":
-                del self.missions[st.mission_id]  # refused by its owner (busy)
+            if st.planner_id == self.instance:
                 return
+            if st.state == "rejected" and m.status.state == "accepted" and m.assigned is None:
+                del self.missions[st.mission_id]  # refused by its primary (busy)
+                return
+            placed = st.state == "accepted" and m.assigned is None
+            if placed:
+                m.assigned = st.planner_id  # placed by its primary
             m.status = st
+        if placed:
+            self._standby(st.mission_id)
 
     def _on_plan(self, sample: zenoh.Sample) -> None:
         plan = decode_sample(sample, Plan, self.counters)
@@ -430,7 +664,7 @@ class PlannerService:
             m.telemetry_wall = time.monotonic()
             if tel.mode != "waiting":
                 m.samples.append((tel.t_s, tel.x_m, tel.y_m, math.radians(tel.roll_deg)))
-            if owner(tel.mission_id, self.live) != self.instance:
+            if m.assigned is None or not self.owns(tel.mission_id):
                 return
             req = m.request
             if m.status.state in ("accepted", "planning") and tel.mode != "waiting" and tel.t_s > 0:
@@ -486,7 +720,7 @@ class PlannerService:
             if m.status.state == "accepted":
                 m.status = m.status.model_copy(update={"state": "planning"})
                 self._publish_status(m.status)
-        fut.add_done_callback(lambda f, m=m: self._solved(m, f))
+        fut.add_done_callback(functools.partial(self._solved, m))
 
     def _solved(self, m: Mission, fut: Future[dict[str, Any]]) -> None:
         mid = m.request.mission_id
@@ -494,7 +728,7 @@ class PlannerService:
             if m.in_flight is not fut:
                 return
             m.in_flight = None
-            if m.terminal or owner(mid, self.live) != self.instance:
+            if m.terminal or not self.owns(mid):
                 return
             t0 = m.in_flight_t0
             try:
@@ -588,6 +822,7 @@ class PlannerService:
                 }
             )
         self._publish_status(status, m)
+        self._publish_load()
         log.info("mission %s %s: %s", m.request.mission_id, state, reason)
         self.pool.forget(m.request.mission_id)
 
@@ -608,6 +843,8 @@ class PlannerService:
         while not self._stop.wait(0.1):
             now = time.monotonic()
             lost: list[tuple[Mission, str]] = []
+            if now - self._load_published > self.placement.load_period_s:
+                self._publish_load()
             is_connected = connected(self.session)
             if not is_connected:
                 was_connected = False
@@ -621,8 +858,11 @@ class PlannerService:
                             m.first_plan_wall = now
                 continue
             with self.lock:
+                for mid in [mid for mid, m in self.missions.items()
+                            if m.assigned is None and now - m.registered_wall > PENDING_TIMEOUT_S]:
+                    del self.missions[mid]
                 for mid, m in self.missions.items():
-                    if m.terminal or owner(mid, self.live) != self.instance:
+                    if m.terminal or m.assigned is None or not self.owns(mid):
                         continue
                     if m.telemetry is not None and m.telemetry.mode != "waiting":
                         if now - m.telemetry_wall > VEHICLE_TIMEOUT_S:
