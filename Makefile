@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 DEVSTAMP := $(VENV)/.installed-dev
 CHROMIUM := /usr/bin/chromium
 
-.PHONY: demo test lint typecheck pytest install install-dev schema bench clean browser
+.PHONY: demo test lint typecheck pytest install install-dev schema bench clean browser k8s-configs
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -30,7 +30,7 @@ lint: $(DEVSTAMP)
 	$(PY) -m ruff check .
 
 typecheck: $(DEVSTAMP)
-	$(PY) -m mypy schemas planners simulator services/console
+	$(PY) -m mypy schemas planners simulator services/console services/planner services/bus
 
 # The console's browser tests drive Debian's Chromium (Playwright never downloads a browser).
 browser:
@@ -43,6 +43,10 @@ pytest: $(DEVSTAMP) browser
 	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --durations=10
 
 test: lint typecheck pytest
+
+# kustomize reads files only below deploy/k8s/base: it gets copies of deploy/zenoh/.
+k8s-configs:
+	cp deploy/zenoh/*.json5 deploy/zenoh/users.txt deploy/k8s/base/zenoh/
 
 schema: $(STAMP)
 	$(VENV)/bin/skytether schema --out schemas/json

@@ -56,6 +56,7 @@ def start_stack(
     model: str = "gtm",
     recorder: bool = False,
     out_dir: Path | None = None,
+    console: bool = False,
 ) -> dict[str, Any]:
     from services.stack import up
 
@@ -67,6 +68,7 @@ def start_stack(
         out_dir=out_dir or state_dir / "out",
         model=model,
         state_dir=state_dir,
+        console="127.0.0.1:0" if console else None,
     )
 
 

@@ -1,12 +1,14 @@
 """Load benchmark: K concurrent missions with N planners on this machine.
 
     python benchmarks/load.py [--missions 5,10,20,40] [--planners 1,2] [--json] [--speed 1]
+                              [--record DIR] [--console]
 
 For each (N, K): missions completed, replan deadline misses (from the plans' SolveStats), plan
 latency p50/p99 (telemetry that triggered a replan → the plan arriving at a bus client), CPU
-seconds and peak resident memory of each service (the planner counted with its worker
-processes). The K missions fly the default map from starts spread along the south-west, to
-targets spread along the north-east, so the aircraft do not share one path.
+seconds and peak resident memory of each service, the router included (the planner counted
+with its worker processes): the figures behind the containers' resource requests. The K
+missions fly the default map from starts spread along the south-west, to targets spread along
+the north-east, so the aircraft do not share one path.
 """
 
 from __future__ import annotations
@@ -56,11 +58,12 @@ def missions(k: int, tag: str) -> list[MissionRequest]:
     return out
 
 
-def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
-        ) -> dict[str, object]:
+def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
+        console: bool = False) -> dict[str, object]:
     state = tmp / f"n{n}-k{k}"
     stack = start_stack(state, planners=n, speed=speed, model="gtm", recorder=record is not None,
-                        out_dir=None if record is None else record / f"n{n}-k{k}")
+                        out_dir=None if record is None else record / f"n{n}-k{k}",
+                        console=console)
     pids = {p.instance: p.pid for p in stack["processes"]}
     session = open_client(stack["endpoint"])
     lock = threading.Lock()
@@ -129,7 +132,6 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None
                 "peak_rss_mb": round(peak_rss_mb(pid), 1),
             }
             for name, pid in pids.items()
-            if name != "router"
         }
         for f in followers:
             f.close()
@@ -166,6 +168,8 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--record", type=Path, default=None,
                     help="also run the recorder, MCAP logs into DIR/nN-kK/ (for skytether audit)")
+    ap.add_argument("--console", action="store_true",
+                    help="also run the web console (its CPU and memory in the table)")
     ap.add_argument("--logs", type=Path, default=None,
                     help="keep each run's service logs in DIR/nN-kK/logs/ (default: discarded)")
     args = ap.parse_args()
@@ -174,7 +178,7 @@ def main() -> int:
         d = str(args.logs) if args.logs is not None else tmp
         for n in [int(x) for x in args.planners.split(",")]:
             for k in [int(x) for x in args.missions.split(",")]:
-                row = run(n, k, args.speed, Path(d), args.record)
+                row = run(n, k, args.speed, Path(d), args.record, args.console)
                 rows.append(row)
                 if not args.json:
                     print(

@@ -29,6 +29,19 @@ def test_compose_has_router_and_services() -> None:
     assert "replicas" in svc["planner"]["deploy"]  # scalable: --scale planner=N
 
 
+def test_compose_restarts_every_service_and_mounts_credentials_as_secrets() -> None:
+    doc = compose()
+    for name, svc in doc["services"].items():
+        assert svc["restart"] == "unless-stopped", name
+        for secret in svc.get("secrets", []):
+            assert (DEPLOY / doc["secrets"][secret["source"]]["file"]).exists(), secret
+        mounted = {s["target"] for s in svc.get("secrets", [])}
+        for arg in svc.get("command", []):  # every config file a command names is mounted
+            if arg.startswith("/etc/") and arg.endswith(".json5"):
+                assert arg in mounted, (name, arg)
+    assert "deploy/zenoh" not in (DEPLOY / "Dockerfile").read_text()  # nothing baked in
+
+
 @pytest.mark.parametrize("name", ["planner", "vehicle", "recorder", "console"])
 def test_each_service_command_is_a_real_cli_command(name: str) -> None:
     cmd = compose()["services"][name]["command"]
@@ -41,7 +54,7 @@ def test_planner_healthcheck_is_a_real_cli_command() -> None:
     test = compose()["services"]["planner"]["healthcheck"]["test"]
     assert test[0] == "CMD" and test[1] == "skytether"
     args = build_parser().parse_args(test[2:])
-    assert args.command == "status"
+    assert args.command == "health" and args.role == "planner"
 
 
 @pytest.mark.parametrize("path", sorted((DEPLOY / "zenoh").glob("*.json5")), ids=lambda p: p.name)
@@ -68,6 +81,8 @@ def test_router_config_authenticates_and_restricts_plans_and_telemetry() -> None
     assert keys_by_rule["publish plans"] == ["skytether/v1/missions/*/plan"]
     assert keys_by_rule["publish telemetry"] == ["skytether/v1/vehicles/*/telemetry"]
     users = {line.split(":")[0] for line in (DEPLOY / "zenoh" / "users.txt").read_text().split()}
+    assert doc["transport"]["auth"]["usrpwd"]["user"] in users  # routers of a mesh log in
+    users -= {"router"}  # router-to-router traffic is checked where it entered the mesh
     subjects = {s["id"]: set(s["usernames"]) for s in acl["subjects"]}
     assert "planner" not in subjects["not planners"] and "vehicle" not in subjects["not vehicles"]
     assert subjects["not planners"] | {"planner"} == users

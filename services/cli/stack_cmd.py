@@ -260,6 +260,45 @@ def _status(args: argparse.Namespace) -> int:
         session.close()
 
 
+def _health(args: argparse.Namespace) -> int:
+    """Exit 0 when the bus shows this host's service of ``role`` (for container probes): a
+    router accepts an authenticated session; a service's liveliness token is on the bus."""
+    import socket
+
+    from services.bus.session import connected, open_client
+
+    role = args.role
+    endpoint = args.connect or ("tcp/127.0.0.1:7447" if role == "router" else None)
+    prefix = args.instance_prefix or f"{role}-{socket.gethostname().split('.')[0]}-"
+    try:
+        session = open_client(endpoint, config_file=args.config)
+    except Exception as exc:
+        print(f"unhealthy: no session: {exc}", file=sys.stderr)
+        return 1
+    try:
+        deadline = time.monotonic() + args.timeout
+        while time.monotonic() < deadline:
+            if role == "router":
+                if connected(session):
+                    print("healthy: the router accepts sessions")
+                    return 0
+            else:
+                from services.bus import keys
+
+                for reply in session.liveliness().get(keys.alive(role, "*"), timeout=1.0):
+                    if reply.ok is not None:
+                        name = str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                        if name.startswith(prefix):
+                            print(f"healthy: {role} {name} is live on the bus")
+                            return 0
+            time.sleep(0.1)
+        print(f"unhealthy: no {role} {prefix}* on the bus within {args.timeout:g} s",
+              file=sys.stderr)
+        return 1
+    finally:
+        session.close()
+
+
 @handles_errors
 def _abort(args: argparse.Namespace) -> int:
     from services.bus.session import open_client
@@ -384,6 +423,16 @@ def register(sub: Any) -> None:
                        "stack's, $SKYTETHER_ZENOH_CONNECT, the config file's, or 7447)")
         c.add_argument("--config", help="Zenoh config file (json5), e.g. with credentials")
         c.add_argument("--json", action="store_true", help="print JSON")
+
+    h = sub.add_parser("health", help="exit 0 when this host's ROLE is live on the bus "
+                       "(container readiness and liveness probes)")
+    h.add_argument("role", choices=("router", *SERVICES))
+    h.add_argument("--connect", help="router endpoints (router: default tcp/127.0.0.1:7447)")
+    h.add_argument("--config", help="Zenoh config file (json5) with the probe's credentials")
+    h.add_argument("--instance-prefix",
+                   help="a service's instance name starts with this (default ROLE-HOSTNAME-)")
+    h.add_argument("--timeout", type=float, default=3.0, help="seconds before unhealthy")
+    h.set_defaults(func=_health)
 
     m = sub.add_parser("demo", help="the whole stack on the built-in default mission")
     m.add_argument("--out", default="out", help="folder for the MCAP log and the PNG")
