@@ -108,22 +108,40 @@ def up(
     workers: int | None = None,
     state_dir: Path = STATE_DIR,
     console: str | None = None,
+    routers: int = 1,
 ) -> dict[str, Any]:
-    """Start router, planners, vehicle fleet (and recorder, and the web console on
-    ``console`` = ``HOST:PORT``); return the stack description."""
+    """Start routers (one, or a full mesh of ``routers``), planners, vehicle fleet (and
+    recorder, and the web console on ``console`` = ``HOST:PORT``); return the stack description.
+    In a mesh, planner i sits at router i mod N, the fleet at the last router, the recorder and
+    console at the first; each service lists the other routers as fall-backs."""
+    from services.bus.mesh import mesh, nearest_first
+
     stack_file = state_dir / "stack.json"
     if stack_file.exists():
         raise RuntimeError(f"a stack is already up ({stack_file}); run `skytether down` first")
+    if routers < 1:
+        raise ValueError("--routers: at least 1")
     if port is None:
         port = 7447 if port_is_free(7447) else free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
+    specs = mesh([endpoint] + [f"tcp/127.0.0.1:{free_port()}" for _ in range(routers - 1)],
+                 layout="full")
     log_dir = state_dir / "logs"
-    procs = [spawn("router", "router", ["router", "--listen", endpoint], log_dir)]
-    stack = {"endpoint": endpoint, "started_unix_s": time.time(), "processes": procs}
+    procs = []
+    for i, spec in enumerate(specs):
+        args = ["router", "--listen", spec.endpoint]
+        if spec.peers:
+            args += ["--connect", ",".join(spec.peers)]
+        procs.append(spawn("router", "router" if i == 0 else f"router-{i}", args, log_dir))
+    near = [",".join(nearest_first(specs, i)) for i in range(routers)]
+    stack = {"endpoint": endpoint, "started_unix_s": time.time(), "processes": procs,
+             "routers": [s.endpoint for s in specs]}
     try:
-        wait_for_port(port)
+        for spec in specs:
+            wait_for_port(int(spec.endpoint.rsplit(":", 1)[1]))
         for i in range(planners):
-            args = ["serve", "planner", "--connect", endpoint, "--instance", f"planner-{i}"]
+            args = ["serve", "planner", "--connect", near[i % routers], "--instance",
+                    f"planner-{i}"]
             if workers is not None:
                 args += ["--workers", str(workers)]
             procs.append(spawn("planner", f"planner-{i}", args, log_dir))
@@ -135,7 +153,7 @@ def up(
                     "serve",
                     "vehicle",
                     "--connect",
-                    endpoint,
+                    near[-1],
                     "--instance",
                     "vehicle-0",
                     "--speed",
@@ -156,7 +174,7 @@ def up(
                         "serve",
                         "recorder",
                         "--connect",
-                        endpoint,
+                        near[0],
                         "--instance",
                         "recorder-0",
                         "--out",
@@ -172,7 +190,7 @@ def up(
                 spawn(
                     "console",
                     "console-0",
-                    ["serve", "console", "--connect", endpoint, "--instance", "console-0",
+                    ["serve", "console", "--connect", near[0], "--instance", "console-0",
                      "--listen", stack["console_listen"], "--foxglove", stack["foxglove_listen"]],
                     log_dir,
                 )

@@ -131,12 +131,14 @@ def _up(args: argparse.Namespace) -> int:
             out_dir=Path(args.out),
             model=args.model,
             console=None if args.console == "off" else args.console,
+            routers=args.routers,
         )
     except (RuntimeError, TimeoutError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
         print_json(
-            {"endpoint": stack["endpoint"], "console": stack.get("console_url"),
+            {"endpoint": stack["endpoint"], "routers": stack["routers"],
+             "console": stack.get("console_url"),
              "foxglove": stack.get("foxglove_url"),
              "processes": [p.__dict__ for p in stack["processes"]]}
         )
@@ -175,7 +177,7 @@ def _endpoint(args: argparse.Namespace) -> str | None:
     from services.stack import read_stack
 
     stack = read_stack()
-    return str(stack["endpoint"]) if stack else None
+    return ",".join(stack.get("routers") or [stack["endpoint"]]) if stack else None
 
 
 @handles_errors
@@ -388,6 +390,8 @@ def register(sub: Any) -> None:
 
     u = sub.add_parser("up", help="start router + services as local processes")
     u.add_argument("--planners", type=int, default=1, help="planner replicas")
+    u.add_argument("--routers", type=int, default=1,
+                   help="routers: one, or a mesh of N with the services spread over them")
     u.add_argument("--speed", type=float, default=1.0, help="vehicle: ×real time")
     u.add_argument("--port", type=int, help="router port (default 7447, or a free one)")
     u.add_argument("--model", choices=("gtm", "kinematic"), default="gtm")
