@@ -134,8 +134,8 @@ def up(
             args += ["--connect", ",".join(spec.peers)]
         procs.append(spawn("router", "router" if i == 0 else f"router-{i}", args, log_dir))
     near = [",".join(nearest_first(specs, i)) for i in range(routers)]
-    stack = {"endpoint": endpoint, "started_unix_s": time.time(), "processes": procs,
-             "routers": [s.endpoint for s in specs]}
+    stack: dict[str, Any] = {"endpoint": endpoint, "started_unix_s": time.time(),
+                             "processes": procs, "routers": [s.endpoint for s in specs]}
     try:
         for spec in specs:
             wait_for_port(int(spec.endpoint.rsplit(":", 1)[1]))
