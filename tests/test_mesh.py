@@ -7,6 +7,8 @@ line until a router in between dies), a client at A, planners at B and C, the ve
 from __future__ import annotations
 
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -220,3 +222,18 @@ def test_a_joining_planner_copies_the_missions_in_flight_and_succeeds_their_owne
         assert_outside_zones(req, tel)
     finally:
         session.close()
+
+
+def test_the_health_probe_sees_a_service_on_the_bus(
+    tmp_path: Path, router_endpoint: str, services: list[ServiceProcess]
+) -> None:
+    def health(*args: str, timeout: str = "0.5") -> int:
+        cmd = [sys.executable, "-m", "services.cli.main", "health", *args, "--connect",
+               router_endpoint, "--timeout", timeout]
+        return subprocess.run(cmd, capture_output=True, timeout=30).returncode
+
+    assert health("router", timeout="5") == 0
+    assert health("vehicle", "--instance-prefix", "v0") == 1  # not started yet
+    start_vehicle(services, tmp_path, router_endpoint)
+    assert health("vehicle", "--instance-prefix", "v0", timeout="5") == 0
+    assert health("vehicle", "--instance-prefix", "v1") == 1

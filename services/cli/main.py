@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("services.cli.stack_cmd", "a mission's status, or the live services"),
     "abort": ("services.cli.stack_cmd", "abort a mission"),
     "demo": ("services.cli.stack_cmd", "the whole stack on the built-in default mission"),
+    "health": ("services.cli.stack_cmd", "exit 0 when this host's service is live on the bus"),
     "audit": ("services.cli.audit_cmd", "audit an MCAP log: what a flight did, was it safe"),
     "export": (
         "services.cli.export_cmd",

@@ -267,13 +267,18 @@ def _health(args: argparse.Namespace) -> int:
     router accepts an authenticated session; a service's liveliness token is on the bus."""
     import socket
 
-    from services.bus.session import connected, open_client
+    import zenoh
+
+    from services.bus.session import client_config, connected
 
     role = args.role
     endpoint = args.connect or ("tcp/127.0.0.1:7447" if role == "router" else None)
     prefix = args.instance_prefix or f"{role}-{socket.gethostname().split('.')[0]}-"
+    conf = client_config(endpoint, config_file=args.config)
+    conf.insert_json5("connect/timeout_ms", str(max(1, int(args.timeout * 1000))))
+    conf.insert_json5("connect/exit_on_failure", "true")  # a probe fails, it does not wait
     try:
-        session = open_client(endpoint, config_file=args.config)
+        session = zenoh.open(conf)
     except Exception as exc:
         print(f"unhealthy: no session: {exc}", file=sys.stderr)
         return 1

@@ -265,6 +265,11 @@ class PlannerService:
                     ),
                     mid,
                 )
+            seen = self.missions.get(mid)
+            if seen is not None and seen.assigned is None and (
+                seen.request_json == req.model_dump_json()
+            ):
+                del self.missions[mid]  # never placed (its primary died): a retry, not a copy
             if mid in self.missions:
                 return (
                     None,
