@@ -49,8 +49,8 @@ spec:
             periodSeconds: 20
             failureThreshold: 3
           resources:
-            requests: { cpu: 100m, memory: 256Mi }
-            limits: { memory: 384Mi }
+            requests: { cpu: 100m, memory: 224Mi }
+            limits: { memory: 320Mi }
           securityContext:
             allowPrivilegeEscalation: false
             capabilities: { drop: ["ALL"] }

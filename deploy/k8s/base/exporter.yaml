@@ -39,8 +39,8 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 6
           resources:
-            requests: { cpu: 50m, memory: 128Mi }
-            limits: { memory: 256Mi }
+            requests: { cpu: 50m, memory: 96Mi }
+            limits: { memory: 160Mi }
           securityContext:
             allowPrivilegeEscalation: false
             capabilities: { drop: ["ALL"] }

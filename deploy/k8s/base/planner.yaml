@@ -38,8 +38,8 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 6
           resources:
-            requests: { cpu: 1000m, memory: 512Mi }
-            limits: { memory: 768Mi }
+            requests: { cpu: "1", memory: 544Mi }
+            limits: { memory: 800Mi }
           securityContext:
             allowPrivilegeEscalation: false
             capabilities: { drop: ["ALL"] }

@@ -35,8 +35,8 @@ spec:
             timeoutSeconds: 8
             failureThreshold: 6
           resources:
-            requests: { cpu: 300m, memory: 256Mi }
-            limits: { memory: 384Mi }
+            requests: { cpu: 250m, memory: 224Mi }
+            limits: { memory: 320Mi }
           securityContext:
             allowPrivilegeEscalation: false
             capabilities: { drop: ["ALL"] }
