@@ -36,8 +36,8 @@ class MissionCopy(BusMessage):
     assigned_planner_id: str | None = None
     sequence_seen: int = Field(default=-1, ge=-1)
     track: list[tuple[float, float, float, float]] = Field(default_factory=list,
-                                                          max_length=200_000)
+                                                          max_length=1_000_000)
     """(t_s, x_m, y_m, roll_rad) of every flying telemetry sample so far."""
-    solve_ms: list[NonNegative] = Field(default_factory=list, max_length=200_000)
+    solve_ms: list[NonNegative] = Field(default_factory=list, max_length=1_000_000)
     fallbacks: int = Field(default=0, ge=0)
     deadline_misses: int = Field(default=0, ge=0)

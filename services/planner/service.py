@@ -457,7 +457,12 @@ class PlannerService:
                 if not m.terminal and m.assigned is not None and self.owns(mid)
             ]
         for c in copies:
-            query.reply(keys.planner_missions(self.instance), encode(c), encoding=JSON)
+            body = encode(c)
+            while len(body) > keys.MAX_PAYLOAD_BYTES and (len(c.track) > 1 or len(c.solve_ms) > 1):
+                # a very long mission: every other sample (its metrics a little coarser)
+                c = c.model_copy(update={"track": c.track[::2], "solve_ms": c.solve_ms[::2]})
+                body = encode(c)
+            query.reply(keys.planner_missions(self.instance), body, encoding=JSON)
 
     def _copy_missions(self) -> None:
         """Copy the missions in flight from the live planners (before this one is live)."""
