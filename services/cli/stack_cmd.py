@@ -266,6 +266,7 @@ def _health(args: argparse.Namespace) -> int:
     """Exit 0 when the bus shows this host's service of ``role`` (for container probes): a
     router accepts an authenticated session; a service's liveliness token is on the bus."""
     import socket
+    import time
 
     import zenoh
 
