@@ -204,7 +204,10 @@ def test_a_joining_planner_copies_the_missions_in_flight_and_succeeds_their_owne
         late = planner(services, tmp_path, router_endpoint, "p1")  # it missed the submission
         late.wait_ready()
         assert "copied 1 missions in flight" in late.log()
-        time.sleep(2.0)  # its warm copy of the mission's planner is built
+        deadline = time.monotonic() + 60
+        while "warm copy of mission joined ready" not in late.log():  # its successor's NLP
+            assert time.monotonic() < deadline, late.log()
+            time.sleep(0.05)
         killed = time.monotonic()
         first.kill(signal.SIGKILL)
         with bus.lock:

@@ -332,7 +332,9 @@ class PlannerService:
             if self.instance not in order[: 1 if m.assigned is not None else 2]:
                 return
             m.prepared = True
-        self.pool.prepare(mission_id, m.request_json)
+        self.pool.prepare(mission_id, m.request_json).add_done_callback(
+            lambda f: log.info("planner %s: warm copy of mission %s %s", self.instance,
+                               mission_id, "ready" if f.exception() is None else "failed"))
 
     # ----------------------------------------------------------------- placement
     def _place(self, status: MissionStatus) -> tuple[MissionStatus | None, ErrorReply | None]:
