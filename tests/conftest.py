@@ -19,8 +19,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Property tests draw the same examples on every run and machine (a failure is reproducible, and
 # CI does not turn up a new one by chance); HYPOTHESIS_PROFILE=explore draws fresh ones.
-settings.register_profile("repeatable", derandomize=True, print_blob=True)
-settings.register_profile("explore", derandomize=False, print_blob=True)
+# No per-example deadline: with 4 test workers on 2 shared cores an example's time says nothing
+# (speed is measured in benchmarks/).
+settings.register_profile("repeatable", derandomize=True, print_blob=True, deadline=None)
+settings.register_profile("explore", derandomize=False, print_blob=True, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 
