@@ -14,6 +14,10 @@ timer in the same minutes. The K missions fly the default map from starts spread
 south-west, to targets spread along the north-east, so the aircraft do not share one path.
 With ``--fill`` K is as many as the planner admits, submitted one a second until the first
 ``busy``: the planner's own admitted capacity.
+
+With ``--record DIR`` every run's MCAP is kept; with ``--console`` the web console runs too and
+its CPU and memory are reported. The router's CPU and memory are reported beside the services':
+the figures behind the containers' resource requests.
 """
 
 from __future__ import annotations
@@ -108,10 +112,11 @@ class JitterReference:
 
 
 def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
-        fill: bool = False) -> dict[str, object]:
+        fill: bool = False, console: bool = False) -> dict[str, object]:
     state = tmp / f"n{n}-k{k}"
     stack = start_stack(state, planners=n, speed=speed, model="gtm", recorder=record is not None,
-                        out_dir=None if record is None else record / f"n{n}-k{k}")
+                        out_dir=None if record is None else record / f"n{n}-k{k}",
+                        console=console)
     pids = {p.instance: p.pid for p in stack["processes"]}
     session = open_client(stack["endpoint"])
     lock = threading.Lock()
@@ -190,7 +195,6 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
                 "peak_rss_mb": round(peak_rss_mb(pid), 1),
             }
             for name, pid in pids.items()
-            if name != "router"
         }
         for f in followers:
             f.close()
@@ -241,6 +245,8 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--record", type=Path, default=None,
                     help="also run the recorder, MCAP logs into DIR/nN-kK/ (for skytether audit)")
+    ap.add_argument("--console", action="store_true",
+                    help="also run the web console (its CPU and memory in the table)")
     ap.add_argument("--logs", type=Path, default=None,
                     help="keep each run's service logs in DIR/nN-kK/logs/ (default: discarded)")
     args = ap.parse_args()
@@ -253,7 +259,8 @@ def main() -> int:
         for n in [int(x) for x in args.planners.split(",")]:
             for k in counts:
                 with JitterReference() as jit:
-                    row = run(n, k, args.speed, Path(d), args.record, fill=args.fill)
+                    row = run(n, k, args.speed, Path(d), args.record, fill=args.fill,
+                              console=args.console)
                 row["bare_loop_late_ms"] = jit.figures
                 rows.append(row)
                 if not args.json:

@@ -11,14 +11,14 @@ from typing import Any
 
 import zenoh
 
-from services.bus.session import default_endpoint
+from services.bus.session import DEFAULT_ENDPOINT
 from services.cli.common import CliError, handles_errors, load_model, print_json
 from services.follow import follow
 from services.runner import default_instance, run_router, serve_forever
 
 SERVICES = ("planner", "vehicle", "recorder", "exporter", "console")
 def _router(args: argparse.Namespace) -> int:
-    return run_router(args.listen, args.config)
+    return run_router(args.listen, args.config, args.connect)
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -74,6 +74,7 @@ def _serve(args: argparse.Namespace) -> int:
 def planner_config(args: argparse.Namespace) -> Any:
     """The planner's typed settings from its command line."""
     from services.planner.admission import AdmissionSettings
+    from services.planner.placement import PlacementSettings
     from services.planner.service import PlannerConfig
     from services.planner.workers import PoolSettings
 
@@ -89,8 +90,11 @@ def planner_config(args: argparse.Namespace) -> Any:
                                   max_missions=args.max_missions, speed_prior=args.speed_prior)
     if args.utilisation is not None:
         admission = dataclasses.replace(admission, utilisation=args.utilisation)
+    if args.epsilon < 0.0:
+        raise CliError("--epsilon: the load bound's slack, zero or positive")
+    placement = PlacementSettings(balance=args.placement == "balanced", epsilon=args.epsilon)
     return PlannerConfig(pool=PoolSettings(workers=args.workers, max_workers=args.max_workers),
-                         admission=admission)
+                         admission=admission, placement=placement)
 
 
 def _start_console(session: zenoh.Session, args: argparse.Namespace, instance: str) -> Any:
@@ -141,12 +145,14 @@ def _up(args: argparse.Namespace) -> int:
             out_dir=Path(args.out),
             model=args.model,
             console=None if args.console == "off" else args.console,
+            routers=args.routers,
         )
     except (RuntimeError, TimeoutError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
         print_json(
-            {"endpoint": stack["endpoint"], "console": stack.get("console_url"),
+            {"endpoint": stack["endpoint"], "routers": stack["routers"],
+             "console": stack.get("console_url"),
              "foxglove": stack.get("foxglove_url"),
              "processes": [p.__dict__ for p in stack["processes"]]}
         )
@@ -177,13 +183,15 @@ def _down(args: argparse.Namespace) -> int:
     return 0
 
 
-def _endpoint(args: argparse.Namespace) -> str:
+def _endpoint(args: argparse.Namespace) -> str | None:
+    """--connect, else the local stack's, else None: $SKYTETHER_ZENOH_CONNECT, the config
+    file's endpoints or the loopback default (services.bus.session.client_endpoints)."""
     if args.connect:
         return str(args.connect)
     from services.stack import read_stack
 
     stack = read_stack()
-    return str(stack["endpoint"]) if stack else default_endpoint()
+    return ",".join(stack.get("routers") or [stack["endpoint"]]) if stack else None
 
 
 @handles_errors
@@ -268,6 +276,51 @@ def _status(args: argparse.Namespace) -> int:
         session.close()
 
 
+def _health(args: argparse.Namespace) -> int:
+    """Exit 0 when the bus shows this host's service of ``role`` (for container probes): a
+    router accepts an authenticated session; a service's liveliness token is on the bus."""
+    import socket
+    import time
+
+    import zenoh
+
+    from services.bus.session import client_config, connected
+
+    role = args.role
+    endpoint = args.connect or ("tcp/127.0.0.1:7447" if role == "router" else None)
+    prefix = args.instance_prefix or f"{role}-{socket.gethostname().split('.')[0]}-"
+    conf = client_config(endpoint, config_file=args.config)
+    conf.insert_json5("connect/timeout_ms", str(max(1, int(args.timeout * 1000))))
+    conf.insert_json5("connect/exit_on_failure", "true")  # a probe fails, it does not wait
+    try:
+        session = zenoh.open(conf)
+    except Exception as exc:
+        print(f"unhealthy: no session: {exc}", file=sys.stderr)
+        return 1
+    try:
+        deadline = time.monotonic() + args.timeout
+        while time.monotonic() < deadline:
+            if role == "router":
+                if connected(session):
+                    print("healthy: the router accepts sessions")
+                    return 0
+            else:
+                from services.bus import keys
+
+                for reply in session.liveliness().get(keys.alive(role, "*"), timeout=1.0):
+                    if reply.ok is not None:
+                        name = str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                        if name.startswith(prefix):
+                            print(f"healthy: {role} {name} is live on the bus")
+                            return 0
+            time.sleep(0.1)
+        print(f"unhealthy: no {role} {prefix}* on the bus within {args.timeout:g} s",
+              file=sys.stderr)
+        return 1
+    finally:
+        session.close()
+
+
 @handles_errors
 def _abort(args: argparse.Namespace) -> int:
     from services.bus.session import open_client
@@ -300,6 +353,7 @@ def register(sub: Any) -> None:
     r = sub.add_parser("router", help="a Zenoh router (a Python session in router mode)")
     r.add_argument("--listen", default="tcp/127.0.0.1:7447", help="endpoint to listen on")
     r.add_argument("--config", help="Zenoh config file (json5)")
+    r.add_argument("--connect", help="the other routers of the mesh, comma-separated endpoints")
     r.set_defaults(func=_router)
 
     s = sub.add_parser(
@@ -307,7 +361,8 @@ def register(sub: Any) -> None:
     s.add_argument("name", choices=SERVICES)
     s.add_argument(
         "--connect",
-        help=f"router endpoint (default {default_endpoint()}, or $SKYTETHER_ZENOH_CONNECT)",
+        help="router endpoints, comma-separated: the nearest first, the others as fall-backs "
+        f"(default $SKYTETHER_ZENOH_CONNECT, the config file's, or {DEFAULT_ENDPOINT})",
     )
     s.add_argument("--config", help="Zenoh config file (json5) for the session")
     s.add_argument("--instance", help="instance name on the bus (default role-host-pid)")
@@ -328,6 +383,15 @@ def register(sub: Any) -> None:
         default=None,
         help="planner: also cap the missions flown at once (default: by cost only)",
     )
+    s.add_argument(
+        "--placement",
+        choices=("balanced", "primary"),
+        default="balanced",
+        help="planner: place new missions by rendezvous hashing with bounded loads, or on the "
+        "rendezvous owner alone (busy when it is full)",
+    )
+    s.add_argument("--epsilon", type=float, default=0.25,
+                   help="planner: load bound of balanced placement, (1 + ε) × mean utilisation")
     s.add_argument("--speed", type=float, default=1.0, help="vehicle: ×real time")
     s.add_argument(
         "--model",
@@ -355,6 +419,8 @@ def register(sub: Any) -> None:
 
     u = sub.add_parser("up", help="start router + services as local processes")
     u.add_argument("--planners", type=int, default=1, help="planner replicas")
+    u.add_argument("--routers", type=int, default=1,
+                   help="routers: one, or a mesh of N with the services spread over them")
     u.add_argument("--speed", type=float, default=1.0, help="vehicle: ×real time")
     u.add_argument("--port", type=int, help="router port (default 7447, or a free one)")
     u.add_argument("--model", choices=("gtm", "kinematic"), default="gtm")
@@ -386,9 +452,20 @@ def register(sub: Any) -> None:
         else:
             c.add_argument("mission_id")
             c.set_defaults(func=_abort)
-        c.add_argument("--connect", help="router endpoint (default: the stack's, or 7447)")
+        c.add_argument("--connect", help="router endpoints, comma-separated (default: the "
+                       "stack's, $SKYTETHER_ZENOH_CONNECT, the config file's, or 7447)")
         c.add_argument("--config", help="Zenoh config file (json5), e.g. with credentials")
         c.add_argument("--json", action="store_true", help="print JSON")
+
+    h = sub.add_parser("health", help="exit 0 when this host's ROLE is live on the bus "
+                       "(container readiness and liveness probes)")
+    h.add_argument("role", choices=("router", *SERVICES))
+    h.add_argument("--connect", help="router endpoints (router: default tcp/127.0.0.1:7447)")
+    h.add_argument("--config", help="Zenoh config file (json5) with the probe's credentials")
+    h.add_argument("--instance-prefix",
+                   help="a service's instance name starts with this (default ROLE-HOSTNAME-)")
+    h.add_argument("--timeout", type=float, default=3.0, help="seconds before unhealthy")
+    h.set_defaults(func=_health)
 
     m = sub.add_parser("demo", help="the whole stack on the built-in default mission")
     m.add_argument("--out", default="out", help="folder for the MCAP log and the PNG")
