@@ -30,7 +30,7 @@ lint: $(DEVSTAMP)
 	$(PY) -m ruff check .
 
 typecheck: $(DEVSTAMP)
-	$(PY) -m mypy schemas planners simulator services/console services/planner services/vehicle services/bus
+	$(PY) -m mypy schemas planners simulator services
 
 # The console's browser tests drive Debian's Chromium (Playwright never downloads a browser).
 browser:

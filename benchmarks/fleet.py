@@ -225,11 +225,11 @@ def service_tick(k_missions: int, kind: str, req: Any, plans: list[Any], ticks: 
     from services.bus.codec import JSON
     from services.vehicle.fleet import GtmFleet, LoopFleet
     from services.vehicle.models import make_aircraft
-    from services.vehicle.service import SimVehicle, VehicleService
+    from services.vehicle.service import SimVehicle, VehicleService, VehicleSettings
 
     inner = GtmFleet() if kind == "fleet" else LoopFleet(lambda r: make_aircraft(r, "gtm"))
     fleet = TimedFleet(inner)
-    svc = VehicleService(session, f"bench-{kind}", model="gtm", fleet=fleet)
+    svc = VehicleService(session, f"bench-{kind}", VehicleSettings(model="gtm"), fleet=fleet)
     for i in range(k_missions):
         mid = f"{kind}-{i}"
         r = req.model_copy(update={"mission_id": mid, "vehicle_id": f"uav-{mid}"})

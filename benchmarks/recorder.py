@@ -156,8 +156,8 @@ def bench_bus(vehicles: int, seconds: float, split: str, congestion: str = "bloc
     qbl = router.declare_queryable(keys.mission("*"), on_query)
     with tempfile.TemporaryDirectory() as d:
         rec = subprocess.Popen(
-            [sys.executable, "-m", "services.recorder", "--connect", endpoint, "--out", d,
-             "--instance", "bench", "--split", split],
+            [sys.executable, "-m", "services.cli.main", "serve", "recorder", "--json",
+             "--connect", endpoint, "--out", d, "--instance", "bench", "--split", split],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             deadline = time.monotonic() + 20

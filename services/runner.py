@@ -9,12 +9,12 @@ import signal
 import socket
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
 
-from services.bus.session import open_client, open_router
+from services.bus.session import open_client, open_router, split_endpoints
 
 
 def setup_logging(role: str, level: str | None = None) -> None:
@@ -45,43 +45,53 @@ def default_instance(role: str) -> str:
 
 def serve_forever(
     role: str,
-    connect: str | None,
+    connect: Sequence[str] | None,
     config_file: str | None,
     build: Callable[[zenoh.Session, threading.Event], Callable[[], None] | None],
 ) -> int:
-    """Open a client session, start the service ``build`` returns, wait for SIGTERM/SIGINT.
+    """Open a client session, start the service ``build`` returns, wait for SIGTERM/SIGINT (or
+    the service setting the event itself).
 
     ``build`` starts the service and returns its stop function (or None when it runs until the
-    event is set). The session is closed on every path out.
+    event is set). The session is closed on every path out. Exit code 0, or 1 when the stop
+    function raised (a service that failed while it ran says so there).
     """
     setup_logging(role)
     stop = stop_event_on_signals()
     session = open_client(connect, config_file=config_file)
     stopper: Callable[[], None] | None = None
+    code = 0
     try:
         stopper = build(session, stop)
         print(f"{role} ready", file=sys.stderr, flush=True)
         while not stop.wait(0.5):
             pass
-        return 0
     finally:
         if stopper is not None:
             try:
                 stopper()
             except Exception as exc:
-                logging.getLogger("skytether").error("%s: error on stop: %s", role, exc)
+                logging.getLogger("skytether").error("%s: %s", role, exc)
+                code = 1
         session.close()
+    return code
 
 
-def run_router(listen: str, config_file: str | None, connect: str | None = None) -> int:
+def run_router(
+    listen: str | Sequence[str],
+    config_file: str | None,
+    connect: str | Sequence[str] | None = None,
+) -> int:
     """A Zenoh router: a Python session in router mode (zenohd's role), until SIGTERM; with
     ``connect``, a member of a mesh with those routers."""
     setup_logging("router")
     stop = stop_event_on_signals()
     session = open_router(listen, config_file, connect)
     try:
-        mesh = f", mesh peers {connect}" if connect else ""
-        print(f"router {session.info.zid()} listening on {listen}{mesh}", file=sys.stderr,
+        peers = ",".join(split_endpoints(connect))
+        mesh = f", mesh peers {peers}" if peers else ""
+        print(f"router {session.info.zid()} listening on {','.join(split_endpoints(listen))}"
+              f"{mesh}", file=sys.stderr,
               flush=True)
         while not stop.wait(0.5):
             pass

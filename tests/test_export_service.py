@@ -25,7 +25,7 @@ from services.bus import keys
 from services.bus.codec import JSON, encode
 from services.bus.session import open_client, open_router
 from services.export.report import ExportSummary
-from services.export.service import run_exporter
+from services.export.service import ExporterSettings, run_exporter
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -53,8 +53,10 @@ class Bus:
         self.queryable = self.missions.declare_queryable(keys.MISSION_ANY, on_mission)
         self.stop = threading.Event()
         self.thread = threading.Thread(
-            target=run_exporter, args=(self.exporter_session, autopilot_url, "test", self.stop),
-            kwargs={"connect_timeout_s": 3.0}, daemon=True)
+            target=run_exporter,
+            args=(self.exporter_session, ExporterSettings(autopilot_url, connect_timeout_s=3.0),
+                  "test", self.stop),
+            daemon=True)
         self.thread.start()
         self._wait_alive()
 

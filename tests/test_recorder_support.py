@@ -40,8 +40,8 @@ def free_port() -> int:
 def start_recorder(endpoint: str, out: Path, *extra: str, instance: str = "t1"
                    ) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "services.recorder", "--connect", endpoint, "--out", str(out),
-         "--instance", instance, *extra],
+        [sys.executable, "-m", "services.cli.main", "serve", "recorder", "--json",
+         "--connect", endpoint, "--out", str(out), "--instance", instance, *extra],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
 

@@ -16,7 +16,7 @@ from schemas import HorizonState, MissionRequest, Plan, SolveStats, Telemetry
 from services.bus.codec import decode
 from services.vehicle.fleet import GtmFleet, LoopFleet, VehicleFleet, make_fleet
 from services.vehicle.models import KinematicAircraft, make_aircraft
-from services.vehicle.service import SimVehicle, VehicleService
+from services.vehicle.service import SimVehicle, VehicleService, VehicleSettings
 
 from conftest import quick_mission
 
@@ -62,7 +62,8 @@ def missions() -> list[MissionRequest]:
 def fly(fleet: VehicleFleet) -> dict[str, list[Telemetry]]:
     """Four missions for 12 s: m3 waits for its first plan until 2 s; m1's plans stop at 6 s
     (it loiters); m2 ends at 8 s (its aircraft leaves the fleet)."""
-    svc = VehicleService(None, "test", model="gtm", fleet=fleet)  # type: ignore[arg-type]
+    svc = VehicleService(None, "test", VehicleSettings(model="gtm"),  # type: ignore[arg-type]
+                         fleet=fleet)
     sinks = {}
     for req in missions():
         mid = req.mission_id

@@ -76,7 +76,7 @@ def client_config(
 
 
 def router_config(
-    listen: str,
+    listen: str | Sequence[str],
     config_file: str | Path | None = None,
     connect: str | Sequence[str] | None = None,
 ) -> zenoh.Config:
@@ -106,7 +106,7 @@ def open_client(connect: str | Sequence[str] | None = None, **kwargs: Any) -> ze
 
 
 def open_router(
-    listen: str,
+    listen: str | Sequence[str],
     config_file: str | Path | None = None,
     connect: str | Sequence[str] | None = None,
 ) -> zenoh.Session:

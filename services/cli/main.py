@@ -12,6 +12,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "mission": ("services.cli.mission_cmd", "validate a mission request or print the default one"),
@@ -26,7 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pareto": ("services.cli.plan_cmd", "flight time vs disconnection: weights, presets, envelope"),
     "router": ("services.cli.stack_cmd", "a Zenoh router (a Python session in router mode)"),
     "serve": (
-        "services.cli.stack_cmd",
+        "services.cli.serve_cmd",
         "run one service: planner, vehicle, recorder, exporter or console",
     ),
     "up": ("services.cli.stack_cmd", "start router + services as local processes"),
@@ -44,9 +45,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """A usage error is one line on stderr, exit code 2 (its subcommands' parsers too)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(load: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser with the modules of ``load`` (commands; default: all) fully registered."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="skytether",
         description="Connectivity-aware mission planning for fixed-wing UAVs over Eclipse Zenoh.",
     )

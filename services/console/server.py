@@ -64,8 +64,11 @@ def _version() -> str:
         return "unknown"
 
 
-@dataclass
+@dataclass(frozen=True)
 class ConsoleSettings:
+    """Everything the console is configured with (``skytether serve console``); port 0 picks a
+    free port; ``foxglove_host`` None: no Foxglove server."""
+
     host: str = "127.0.0.1"
     port: int = 8080
     foxglove_host: str | None = "127.0.0.1"

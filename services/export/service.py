@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import zenoh
@@ -174,13 +174,24 @@ def handle_export(
         return ErrorReply(code="export_failed", mission_id=mission_id, message=str(exc))
 
 
-def run_exporter(session: zenoh.Session, autopilot_url: str, instance: str,
-                 stop: threading.Event, settings: ExportSettings = ExportSettings(),
-                 connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> None:
+@dataclass(frozen=True)
+class ExporterSettings:
+    """Everything the exporter service is configured with (``skytether serve exporter``)."""
+
+    autopilot_url: str
+    """The autopilot's MAVSDK connection URL (``udpin://0.0.0.0:14540``, ``serial://…``)."""
+    export: ExportSettings = field(default_factory=ExportSettings)
+    """How a plan becomes mission items (simplification tolerance, ceiling, take-off, end)."""
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S
+    """How long an export waits for the autopilot's heartbeat."""
+
+
+def run_exporter(session: zenoh.Session, settings: ExporterSettings, instance: str,
+                 stop: threading.Event) -> None:
     """Serve ``skytether/v1/export/*`` until ``stop`` is set; one export at a time."""
     queryable = session.declare_queryable(keys.export("*"))
     token = session.liveliness().declare_token(keys.alive("exporter", instance))
-    log.info("exporter %s serving %s for %s", instance, keys.EXPORT_ANY, autopilot_url)
+    log.info("exporter %s serving %s for %s", instance, keys.EXPORT_ANY, settings.autopilot_url)
     try:
         while not stop.is_set():
             query = queryable.try_recv()
@@ -188,7 +199,8 @@ def run_exporter(session: zenoh.Session, autopilot_url: str, instance: str,
                 stop.wait(POLL_S)
                 continue
             with query:
-                _answer(session, query, autopilot_url, settings, connect_timeout_s)
+                _answer(session, query, settings.autopilot_url, settings.export,
+                        settings.connect_timeout_s)
     finally:
         token.undeclare()
         queryable.undeclare()

@@ -6,8 +6,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import zenoh
 from pydantic import ValidationError
@@ -24,6 +25,25 @@ LOOKUP_TIMEOUT_S = 5.0
 LOOKUP_RETRY_S = 6.0
 """A mission whose request is still unknown this long after a query is asked again."""
 LOOKUP_TRIES = 5
+DEFAULT_MAX_MB = 256.0
+"""Part size: small enough to copy and open one part at a time, large enough that an ordinary
+mission is one part."""
+
+
+@dataclass(frozen=True)
+class RecorderSettings:
+    """Everything a recorder is configured with (``skytether serve recorder``'s options)."""
+
+    out_dir: Path = field(default_factory=lambda: Path("out"))
+    """Folder of the MCAP files (created when missing)."""
+    max_mb: float = DEFAULT_MAX_MB
+    """A part is closed and the next opened at this size (MB, 1e6 bytes)."""
+    split: Literal["mission", "none"] = "mission"
+    """A file series per mission (and ``_bus`` for the rest), or one series for all."""
+    fix_hz: float = 5.0
+    """foxglove.LocationFix rate per vehicle; 0: every telemetry sample."""
+    flush_s: float = 1.0
+    """Longest time a chunk stays open: what a SIGKILL can lose."""
 
 
 class _Lookups:
@@ -116,20 +136,19 @@ def _drain_alive(sub: Any, rec: Recorder) -> None:
 
 def run_recorder(
     session: zenoh.Session,
-    out_dir: Path,
-    max_mb: float,
+    settings: RecorderSettings,
     instance: str,
     stop: threading.Event,
-    **options: Any,
 ) -> RecorderStats:
-    """Record the bus into ``out_dir`` until ``stop`` is set; then close every file cleanly.
+    """Record the bus into ``settings.out_dir`` until ``stop`` is set; then close every file
+    cleanly.
 
     Declares the liveliness token ``skytether/v1/alive/recorder/{instance}`` and logs the
-    services' tokens coming and going (``foxglove/log`` of the bus series). ``options`` go to
-    :class:`~services.recorder.core.Recorder` (split, fix_hz, plan_path_hz, flush_s, ...).
+    services' tokens coming and going (``foxglove/log`` of the bus series).
     """
     lookups = _Lookups(session)
-    rec = Recorder(Path(out_dir), max_mb, instance, lookup=lookups.ask, **options)
+    rec = Recorder(Path(settings.out_dir), settings.max_mb, instance, split=settings.split,
+                   fix_hz=settings.fix_hz, flush_s=settings.flush_s, lookup=lookups.ask)
     token = session.liveliness().declare_token(keys.alive("recorder", instance))
     sub = session.declare_subscriber(keys.ALL, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
     handler = sub.handler  # still readable after undeclare: samples queued before it

@@ -85,23 +85,34 @@ class SimVehicle:
     spawned_wall: float = 0.0
 
 
+@dataclass(frozen=True)
+class VehicleSettings:
+    """Everything a vehicle fleet service is configured with (``skytether serve vehicle``)."""
+
+    speed: float = 1.0
+    """Simulated time per wall second (×real time)."""
+    model: Literal["gtm", "kinematic"] = "gtm"
+    """GTM T-2 with longitudinal control, or bare lateral kinematics."""
+    controller: Literal["mpc", "lqr"] = "mpc"
+    """The GTM model's longitudinal controller."""
+
+
 class VehicleService:
     def __init__(
         self,
         session: zenoh.Session,
         instance: str,
+        settings: VehicleSettings | None = None,
         *,
-        speed: float = 1.0,
-        model: str = "gtm",
-        controller: str = "mpc",
         fleet: VehicleFleet | None = None,
     ) -> None:
         self.session = session
         self.instance = instance
-        self.speed = speed
-        self.model = model
-        self.controller = controller
-        self.fleet = fleet if fleet is not None else make_fleet(model, controller)
+        self.settings = settings or VehicleSettings()
+        self.speed = self.settings.speed
+        self.model = self.settings.model
+        self.controller = self.settings.controller
+        self.fleet = fleet if fleet is not None else make_fleet(self.model, self.controller)
         """Every mission's aircraft, stepped in one call per tick."""
         self.lock = threading.RLock()
         self.vehicles: dict[str, SimVehicle] = {}
