@@ -29,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -66,6 +67,48 @@ def missions(k: int, tag: str) -> list[MissionRequest]:
             req = MissionRequest.model_validate(doc)
         out.append(req)
     return out
+
+
+def _offline(req_json: str) -> tuple[str, float, float]:
+    """One mission flown offline (``skytether plan``'s flight): (id, flight s, disconnection s)."""
+    from planners.trajectory.offline import fly_offline
+
+    req = MissionRequest.model_validate_json(req_json)
+    m = fly_offline(req).metrics
+    return req.mission_id, m.flight_time_s, m.disconnection_time_s
+
+
+def offline_flights(reqs: list[MissionRequest], processes: int) -> dict[str, tuple[float, float]]:
+    """Every mission's offline flight and disconnection time, over ``processes`` processes;
+    identical requests (all but the id) are flown once."""
+    key = {r.mission_id: r.model_copy(update={"mission_id": "x", "vehicle_id": "x"})
+           .model_dump_json() for r in reqs}
+    unique = sorted(set(key.values()))
+    with mp.get_context("spawn").Pool(processes) as pool:
+        flown = {j: (f, d) for j, (_i, f, d) in zip(unique, pool.map(_offline, unique),
+                                                    strict=True)}
+    return {mid: flown[j] for mid, j in key.items()}
+
+
+def against_offline(finals: dict[str, tuple[float, float, float]],
+                    offline: dict[str, tuple[float, float]]) -> dict[str, object]:
+    """Completed missions' flight and disconnection time against their offline flights."""
+    flight, disc, within = [], [], 0
+    for mid, (f, d, _out) in finals.items():
+        of, od = offline[mid]
+        df = 100.0 * (f - of) / of
+        dd = 100.0 * (d - od) / max(od, 1e-9)
+        flight.append(df)
+        disc.append(d - od)
+        within += abs(df) <= 2.0 and (abs(dd) <= 2.0 or abs(d - od) <= 0.25)
+    if not flight:
+        return {"missions": 0}
+    return {"missions": len(flight),
+            "flight_pct": {"median": round(percentile(flight, 50), 2),
+                           "max_abs": round(max(abs(x) for x in flight), 2)},
+            "disconnection_s": {"median": round(percentile(disc, 50), 2),
+                                "max_abs": round(max(abs(x) for x in disc), 2)},
+            "within_2pct": within}
 
 
 FILL_GAP_S = 1.0
@@ -112,7 +155,9 @@ class JitterReference:
 
 
 def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
-        fill: bool = False, console: bool = False) -> dict[str, object]:
+        fill: bool = False, console: bool = False,
+        offline: Callable[[list[MissionRequest]], dict[str, tuple[float, float]]] | None = None,
+        ) -> dict[str, object]:
     state = tmp / f"n{n}-k{k}"
     stack = start_stack(state, planners=n, speed=speed, model="gtm", recorder=record is not None,
                         out_dir=None if record is None else record / f"n{n}-k{k}",
@@ -177,6 +222,7 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
         completed = sum(1 for f in followers if f.final and f.final.state == "completed")
         misses = solves = 0
         incursions = 0
+        finals: dict[str, tuple[float, float, float]] = {}
         unsafe: list[str] = []
         for f, r in zip(followers, reqs, strict=True):
             if f.final is None or f.final.state == "rejected":
@@ -185,6 +231,10 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
             if rec.last_plan is not None:
                 misses += rec.last_plan.solve.deadline_misses_total
             if f.final.metrics is not None:
+                if f.final.state == "completed":
+                    fm = f.final.metrics
+                    finals[r.mission_id] = (fm.flight_time_s, fm.disconnection_time_s,
+                                            fm.outside_area_s)
                 solves += f.final.metrics.solves
                 incursions += f.final.metrics.nfz_incursions
                 if f.final.metrics.nfz_incursions:
@@ -208,9 +258,17 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
     period = reqs[0].planner.replan_period_s
     admitted = sum(1 for f in followers
                    if any(st.state == "accepted" for st in f.statuses))
+    flown_s = sum(f for f, _d, _o in finals.values())
+    cpu = {role: sum(u["cpu_s"] for name, u in usage.items() if name.startswith(role))
+           for role in ("planner", "vehicle")}
     return {
         "planners": n,
         "missions": k,
+        "mission_seconds": round(flown_s, 1),
+        "cpu_per_mission_s": {role: round(c / flown_s, 4) if flown_s else None
+                              for role, c in cpu.items()},
+        "outside_area_s": round(sum(o for _f, _d, o in finals.values()), 2),
+        "vs_offline": against_offline(finals, offline(reqs)) if offline else None,
         "admitted": admitted,
         "completed": completed,
         "busy": busy,
@@ -249,7 +307,14 @@ def main() -> int:
                     help="also run the web console (its CPU and memory in the table)")
     ap.add_argument("--logs", type=Path, default=None,
                     help="keep each run's service logs in DIR/nN-kK/logs/ (default: discarded)")
+    ap.add_argument("--no-offline", action="store_true",
+                    help="skip flying each completed mission offline for comparison")
+    ap.add_argument("--processes", type=int, default=2,
+                    help="processes for the offline flights (after each run)")
+    ap.add_argument("--png", type=Path, default=None,
+                    help="write the curve (completed, CPU per mission-second, plan age) here")
     args = ap.parse_args()
+    compare = None if args.no_offline else (lambda reqs: offline_flights(reqs, args.processes))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         d = str(args.logs) if args.logs is not None else tmp
@@ -260,7 +325,7 @@ def main() -> int:
             for k in counts:
                 with JitterReference() as jit:
                     row = run(n, k, args.speed, Path(d), args.record, fill=args.fill,
-                              console=args.console)
+                              console=args.console, offline=compare)
                 row["bare_loop_late_ms"] = jit.figures
                 rows.append(row)
                 if not args.json:
@@ -279,6 +344,12 @@ def main() -> int:
                           f"{jf['p99']} ms max {jf['max']} ms, CPU share p50 "  # type: ignore[index]
                           f"{jf['cpu_share_p50']} p10 {jf['cpu_share_p10']}",  # type: ignore[index]
                           flush=True)
+                    cpm, vo = row["cpu_per_mission_s"], row["vs_offline"]
+                    print(f"      CPU per mission-second: planner {cpm['planner']} vehicle "  # type: ignore[index]
+                          f"{cpm['vehicle']} core; {row['mission_seconds']} mission-s flown; "  # type: ignore[index]
+                          f"outside the area {row['outside_area_s']} s", flush=True)
+                    if vo:
+                        print(f"      against offline: {vo}", flush=True)
                     if row["missions_with_incursions"] or row["geofence_avoid_samples"]:
                         print(f"      incursions in {row['missions_with_incursions']}, geofence "
                               f"acted (samples) {row['geofence_avoid_samples']}")
@@ -292,9 +363,46 @@ def main() -> int:
                             f"{u['peak_rss_mb']:7.1f} MB",
                             flush=True,
                         )
+    if args.png is not None:
+        plot(rows, args.png)
     if args.json:
         print(json.dumps(rows, indent=2))
     return 0
+
+
+def plot(rows: list[dict[str, object]], path: Path) -> None:
+    """Completed and admitted missions, CPU per mission-second and plan age p99 against K."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    for n in sorted({int(r["planners"]) for r in rows}):  # type: ignore[call-overload]
+        rs = sorted((r for r in rows if r["planners"] == n), key=lambda r: r["missions"])  # type: ignore[arg-type,return-value]
+        k = [r["missions"] for r in rs]
+        axes[0].plot(k, [r["completed"] for r in rs], "o-", label=f"completed, N={n}")
+        axes[0].plot(k, [r["admitted"] for r in rs], "x--", label=f"admitted, N={n}")
+        for role, mark in (("planner", "o-"), ("vehicle", "s--")):
+            axes[1].plot(k, [r["cpu_per_mission_s"][role] for r in rs], mark,  # type: ignore[index]
+                         label=f"{role}, N={n}")
+        axes[2].plot(k, [r["plan_age_s"]["p99_periods"] for r in rs], "o-",  # type: ignore[index]
+                     label=f"N={n}")
+    axes[0].plot([0, max(int(r["missions"]) for r in rows)], [0, max(int(r["missions"])  # type: ignore[call-overload]
+                 for r in rows)], ":", color="grey", label="submitted")  # type: ignore[call-overload]
+    axes[0].set(xlabel="missions submitted K", ylabel="missions", title="admitted and completed")
+    axes[1].set(xlabel="missions submitted K", ylabel="core-s per mission-s",
+                title="CPU per mission-second")
+    axes[2].axhline(2.0, color="grey", ls=":")
+    axes[2].set(xlabel="missions submitted K", ylabel="replan periods",
+                title="plan age at the vehicle, p99")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -82,7 +82,7 @@ class SimVehicle:
     finished: bool = False
     arrived: bool = False
     loitering: bool = False
-    spawned_wall: float = 0.0
+    spawned_wall: float = field(default_factory=time.monotonic)
 
 
 class VehicleService:
