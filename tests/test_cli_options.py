@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,7 @@ def _subparser(name: str) -> argparse.ArgumentParser:
     serve = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     services = next(a for a in serve.choices["serve"]._actions
                     if isinstance(a, argparse._SubParsersAction))
-    return services.choices[name]  # type: ignore[no-any-return]
+    return services.choices[name]
 
 
 def _dests(name: str) -> set[str]:
@@ -74,11 +75,13 @@ CASES: dict[str, tuple[tuple[str, ...], Any]] = {
                 lambda s: {"listen": (s.host, s.port) == ("0.0.0.0", 9090),
                            "foxglove": s.foxglove_host is None, "instance": s.instance == "svc-7"}),
 }
-SETTINGS = {"planner": serve_cmd.planner_config, "vehicle": serve_cmd.vehicle_settings,
-            "recorder": serve_cmd.recorder_settings, "exporter": serve_cmd.exporter_settings,
-            "console": lambda a: serve_cmd.console_settings(a, serve_cmd.instance_of(a))}
-"""Handled by every service alike: where it connects, its name, which command runs."""
+SETTINGS: dict[str, Callable[[argparse.Namespace], Any]] = {
+    "planner": serve_cmd.planner_config, "vehicle": serve_cmd.vehicle_settings,
+    "recorder": serve_cmd.recorder_settings, "exporter": serve_cmd.exporter_settings,
+    "console": lambda a: serve_cmd.console_settings(a, serve_cmd.instance_of(a)),
+}
 COMMON = {"connect", "config", "instance", "func", "command", "name"}
+"""Handled by every service alike: where it connects, its name, which command runs."""
 
 
 @pytest.mark.parametrize("name", serve_cmd.SERVICES)
@@ -152,7 +155,7 @@ def test_router_and_clients_read_the_bus_options_alike(zenoh_config: str) -> Non
 def _subparser_help(command: str) -> str:
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    return sub.choices[command].format_help()  # type: ignore[no-any-return]
+    return sub.choices[command].format_help()
 
 
 @pytest.mark.parametrize(
@@ -214,7 +217,7 @@ def test_serve_recorder_process_records_with_its_split(tmp_path: Path) -> None:
     finally:
         router.close()
     assert proc.returncode == 0, err
-    stats = stats_of(out)
+    stats: dict[str, Any] = stats_of(out)
     assert stats["received"] == stats["written"] >= 1
     assert [Path(f).name.split("_")[1] for f in stats["files"]] == ["all"]
 
