@@ -228,3 +228,20 @@ def test_serve_help_lists_each_service() -> None:
     assert r.returncode == 0
     for name in serve_cmd.SERVICES:
         assert name in r.stdout
+
+
+def test_a_service_loop_that_fails_stops_the_process_with_its_error() -> None:
+    """The recorder's and exporter's loops run in a thread: a failure sets the stop event (the
+    process does not idle as a live service without its loop) and the stop reports it."""
+    import threading
+
+    from services.cli.common import CliError
+
+    stop = threading.Event()
+    thread = serve_cmd.ServiceThread("recorder", lambda: 1 / 0, stop)
+    assert stop.wait(5.0)
+    with pytest.raises(CliError, match="recorder failed: division by zero"):
+        thread.stop_and_join()
+    done = threading.Event()
+    ok = serve_cmd.ServiceThread("exporter", lambda: done.wait(5.0) and "stopped", done)
+    assert ok.stop_and_join() == "stopped"  # the stop sets the loop's event, the loop returns
