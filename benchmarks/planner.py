@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 import sys
 import time
@@ -27,7 +26,7 @@ from planners.metrics import percentiles
 from planners.scenarios import default_mission
 from planners.trajectory import MissionPlanner, fly_offline, horizon_nlp
 from planners.trajectory.options import NlpOptions, SkytetherOptions, default_options
-from simulator.lateral import LateralState
+from simulator.lateral import start_state
 
 
 def main() -> int:
@@ -62,7 +61,7 @@ def main() -> int:
             t0 = time.perf_counter()  # another mission on the same map: all shared
             planner = MissionPlanner(req, options)
             shared_builds.append(time.perf_counter() - t0)
-            s = LateralState(req.start.x_m, req.start.y_m, math.radians(req.start.heading_deg))
+            s = start_state(req.start)
             out = planner.plan(s, 0.0)
             colds.append(out.stats.solve_ms)
         assert planner is not None

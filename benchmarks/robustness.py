@@ -177,7 +177,7 @@ def main() -> int:
     with get_context("spawn").Pool(max(1, args.processes)) as pool:
         for row in tqdm(pool.imap_unordered(_fly, [(s, args.set) for s in seeds], chunksize=1),
                         total=len(seeds),
-                        desc="robustness", disable=args.json):
+                        desc="robustness"):
             rows.append(row)
     rows.sort(key=lambda r: r["seed"])
     out = Path(args.out)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from schemas import StartPose
 from schemas.common import STANDARD_GRAVITY_M_S2 as G
 
 
@@ -20,6 +21,12 @@ class LateralState:
     y_m: float
     psi_rad: float
     phi_rad: float = 0.0
+
+
+def start_state(start: StartPose) -> LateralState:
+    """The state of eq. 29 at a mission's start pose: wings level (φ = 0), heading ψ from the
+    pose's ``heading_deg`` (ENU, counter-clockwise from east)."""
+    return LateralState(start.x_m, start.y_m, math.radians(start.heading_deg), 0.0)
 
 
 @dataclass(frozen=True)

@@ -156,11 +156,14 @@ def test_line_of_three_routers_flies_missions_and_survives_losing_the_middle(
         session.close()
 
 
+@pytest.mark.parametrize("limit", [("--max-missions", "1"), ("--capacity", "0.2")],
+                         ids=["by-count", "by-cost"])
 def test_a_full_planner_spills_to_the_other_and_busy_comes_only_when_all_are_full(
-    tmp_path: Path, router_endpoint: str, services: list[ServiceProcess]
+    tmp_path: Path, router_endpoint: str, services: list[ServiceProcess], limit: tuple[str, str]
 ) -> None:
-    procs = [planner(services, tmp_path, router_endpoint, name, "--max-missions", "1")
-             for name in ("p0", "p1")]
+    """Full by its mission limit, or by its cost ledger (a default mission reserves ~0.105
+    solver-s/s: one fits in 0.2 while the workers get half a core or more, two never)."""
+    procs = [planner(services, tmp_path, router_endpoint, name, *limit) for name in ("p0", "p1")]
     procs.append(start_vehicle(services, tmp_path, router_endpoint, speed=2, model="kinematic"))
     for p in procs:
         p.wait_ready()
@@ -183,10 +186,12 @@ def test_a_full_planner_spills_to_the_other_and_busy_comes_only_when_all_are_ful
             with bus.lock:
                 assert {p.planner_id for _, p in bus.plans if p.mission_id == mid} == {pid}
         with bus.lock:
-            full = {ld.planner_id for ld in bus.loads
-                    if ld.unit == "solver_s_per_s" and ld.missions == 1
-                    and ld.admitted >= ld.capacity > 0}
-        assert full == {"p0", "p1"}  # both published themselves full at their mission limit
+            loaded = [ld for ld in bus.loads if ld.unit == "solver_s_per_s" and ld.missions == 1]
+        assert {ld.planner_id for ld in loaded} == {"p0", "p1"}  # both published their load
+        if limit[0] == "--max-missions":  # full at the limit, whatever the ledger holds
+            assert all(ld.admitted >= ld.capacity > 0 for ld in loaded)
+        else:
+            assert all(0.05 < ld.admitted <= ld.capacity <= 0.2 for ld in loaded)
     finally:
         session.close()
 

@@ -21,7 +21,7 @@ from planners.trajectory.base import Array
 from planners.trajectory.planner import MissionPlanner
 from schemas.messages import MissionMetrics, SolveStats
 from schemas.mission import MissionRequest
-from simulator.lateral import LateralState, rk4_step
+from simulator.lateral import rk4_step, start_state
 
 SIM_STEP_S = 0.01
 
@@ -58,7 +58,7 @@ def fly_offline(request: MissionRequest,
     wx, wy = request.wind.components_m_s
     ps = request.planner
     tx, ty, r_arr = request.target.x_m, request.target.y_m, ps.arrival_radius_m
-    s = LateralState(request.start.x_m, request.start.y_m, math.radians(request.start.heading_deg))
+    s = start_state(request.start)
     steps_per_plan = max(1, round(ps.replan_period_s / SIM_STEP_S))
     n_max = math.ceil(ps.time_limit_s / SIM_STEP_S)
     t_l, x_l, y_l, psi_l, phi_l, cmd_l = [0.0], [s.x_m], [s.y_m], [s.psi_rad], [s.phi_rad], []

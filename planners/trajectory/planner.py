@@ -35,7 +35,7 @@ from planners.trajectory.options import (
 from planners.trajectory.route_guess import pursue
 from schemas.messages import HorizonState, SolveStats
 from schemas.mission import MissionRequest, ObjectiveWeights
-from simulator.lateral import LateralState
+from simulator.lateral import LateralState, start_state
 
 if TYPE_CHECKING:
     from planners.heading_lattice import HeadingField
@@ -232,9 +232,8 @@ class MissionPlanner:
     def plan(self, state: LateralState, t_s: float) -> PlanOutcome:
         """Solve from the measured state at mission time t_s; never an undefined command."""
         first, self._first = self._first, None
-        if first is not None and t_s == 0.0 and state == LateralState(
-                self.request.start.x_m, self.request.start.y_m,
-                math.radians(self.request.start.heading_deg)):
+        if first is not None and t_s == 0.0 and state == start_state(
+                self.request.start):
             return first  # solved at admission
         x0 = _state_array(state)
         u_prev = self.last.roll_cmd_rad(t_s) if self.last is not None else 0.0

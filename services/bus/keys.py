@@ -68,3 +68,33 @@ def mission_id_of(key: str) -> str | None:
     if len(parts) >= 4 and parts[0] == "skytether" and parts[2] == "missions":
         return parts[3]
     return None
+
+
+def _parts(key: object) -> list[str]:
+    parts = str(key).split("/")
+    return parts if len(parts) >= 3 and "/".join(parts[:2]) == ROOT else []
+
+
+def alive_of(key: object) -> tuple[str, str] | None:
+    """``(role, instance)`` from ``skytether/v1/alive/{role}/{instance}``; None otherwise."""
+    p = _parts(key)
+    return (p[3], p[4]) if len(p) == 5 and p[2] == "alive" else None
+
+
+def vehicle_id_of(key: object) -> str | None:
+    """``uav-1`` from ``skytether/v1/vehicles/uav-1/telemetry``; None otherwise."""
+    p = _parts(key)
+    return p[3] if len(p) == 5 and p[2] == "vehicles" and p[4] == "telemetry" else None
+
+
+def export_mission_of(key: object) -> str | None:
+    """``abc`` from ``skytether/v1/export/abc``; None otherwise."""
+    p = _parts(key)
+    return p[3] if len(p) == 4 and p[2] == "export" else None
+
+
+def mission_leaf_of(key: object) -> tuple[str, str] | None:
+    """``(mission id, leaf)`` from ``skytether/v1/missions/{id}/{leaf}`` (status, plan,
+    abort); None otherwise."""
+    p = _parts(key)
+    return (p[3], p[4]) if len(p) == 5 and p[2] == "missions" else None

@@ -197,8 +197,8 @@ def run_exporter(session: zenoh.Session, autopilot_url: str, instance: str,
 def _answer(session: zenoh.Session, query: Any, autopilot_url: str, settings: ExportSettings,
             connect_timeout_s: float) -> None:
     key = str(query.key_expr)
-    mission_id = key.rsplit("/", 1)[-1]
-    if "*" in mission_id or "$" in mission_id:
+    mission_id = keys.export_mission_of(key) or ""
+    if not mission_id or "*" in mission_id or "$" in mission_id:
         query.reply_err(encode(ErrorReply(code="invalid_request", field="mission_id",
                                           message=f"export needs one mission id, got {key!r}")),
                         encoding=JSON)

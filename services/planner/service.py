@@ -72,6 +72,7 @@ from services.planner.validation import (
     planned_request,
 )
 from services.planner.workers import PoolSettings, SolverPool
+from simulator.lateral import start_state
 
 log = logging.getLogger("skytether.planner")
 
@@ -256,7 +257,10 @@ class PlannerService:
         return self.owner_of(mission_id) == self.instance
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        pid = str(sample.key_expr).rsplit("/", 1)[-1]
+        who = keys.alive_of(sample.key_expr)
+        if who is None or who[0] != "planner":
+            return
+        pid = who[1]
         with self.lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.live.add(pid)
@@ -291,16 +295,7 @@ class PlannerService:
         self._publish_status(m.status, m)
         self._publish_load()
         if tel is None:
-            self._dispatch(
-                m,
-                (
-                    m.request.start.x_m,
-                    m.request.start.y_m,
-                    math.radians(m.request.start.heading_deg),
-                    0.0,
-                ),
-                0.0,
-            )
+            self._dispatch(m, _start_of(m.request), 0.0)
         else:
             self._dispatch(m, _state_of(tel), tel.t_s)
 
@@ -641,8 +636,7 @@ class PlannerService:
         self._publish_status(status)
         self._publish_load()
         m = self.missions[status.mission_id]
-        s = m.request.start
-        self._dispatch(m, (s.x_m, s.y_m, math.radians(s.heading_deg), 0.0), 0.0)
+        self._dispatch(m, _start_of(m.request), 0.0)
 
     # ----------------------------------------------------------------- queries
     def _on_record_query(self, query: zenoh.Query) -> None:
@@ -1066,6 +1060,11 @@ def _field_of(reason: str) -> str | None:
 def _digest(raw: bytes) -> str:
     """A name for a payload with no mission id, the same in every planner process."""
     return "raw:" + hashlib.blake2b(raw, digest_size=8).hexdigest()
+
+
+def _start_of(request: MissionRequest) -> tuple[float, float, float, float]:
+    st = start_state(request.start)
+    return (st.x_m, st.y_m, st.psi_rad, st.phi_rad)
 
 
 def _state_of(tel: Telemetry) -> tuple[float, float, float, float]:

@@ -148,19 +148,19 @@ class _Group:
 
 
 def _route(key: str) -> _Route:
-    parts = key.split("/")
     kind, mid, vid = "other", None, None
+    leaf = keys.mission_leaf_of(key)
     if key == keys.SUBMIT:
         kind = "submit"
     elif key == keys.ERRORS:
         kind = "errors"
-    elif len(parts) == 5 and parts[2] == "vehicles" and parts[4] == "telemetry":
-        kind, vid = "telemetry", parts[3]
-    elif len(parts) >= 5 and parts[2] == "missions":
-        mid = parts[3]
-        kind = {"plan": "plan", "status": "status"}.get(parts[4], "other")
-    elif len(parts) == 4 and parts[2] == "export":
-        mid = parts[3]
+    elif (vid := keys.vehicle_id_of(key)) is not None:
+        kind = "telemetry"
+    elif leaf is not None:
+        mid = leaf[0]
+        kind = {"plan": "plan", "status": "status"}.get(leaf[1], "other")
+    else:
+        mid = keys.export_mission_of(key)
     model = SCHEMA_OF_KIND.get(kind)
     return _Route(
         topic=key, kind=kind, mission_id=mid, vehicle_id=vid,

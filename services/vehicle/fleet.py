@@ -20,7 +20,7 @@ from typing import Any, Protocol
 from schemas import MissionRequest
 from services.vehicle.models import FlownAircraft, KinematicAircraft
 from simulator.fleet import AircraftSpec, Fleet, FleetSettings, PreparedAircraft
-from simulator.lateral import LateralParams, LateralState
+from simulator.lateral import LateralParams, LateralState, start_state
 
 
 class VehicleFleet(Protocol):
@@ -44,7 +44,7 @@ def aircraft_spec(request: MissionRequest, controller: str = "mpc") -> AircraftS
         wind=w.components_m_s,
         turbulence=None if w.turbulence == "none" else w.turbulence,
         seed=w.seed,
-        start=LateralState(s.x_m, s.y_m, math.radians(s.heading_deg), 0.0),
+        start=start_state(s),
         lateral=LateralParams(airspeed_m_s=v.airspeed_m_s,
                               roll_time_constant_s=v.roll_time_constant_s,
                               bank_limit_rad=math.radians(v.bank_limit_deg)),

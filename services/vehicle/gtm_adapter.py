@@ -8,7 +8,7 @@ from typing import Any
 
 from schemas import MissionRequest
 from simulator.aircraft import Aircraft
-from simulator.lateral import LateralParams, LateralState
+from simulator.lateral import LateralParams, LateralState, start_state
 
 
 class GtmAircraft:
@@ -19,7 +19,7 @@ class GtmAircraft:
             wind=w.components_m_s,
             turbulence=None if w.turbulence == "none" else w.turbulence,
             seed=w.seed,
-            start=LateralState(s.x_m, s.y_m, math.radians(s.heading_deg), 0.0),
+            start=start_state(s),
             lateral=LateralParams(airspeed_m_s=v.airspeed_m_s,
                                   roll_time_constant_s=v.roll_time_constant_s,
                                   bank_limit_rad=math.radians(v.bank_limit_deg)),

@@ -7,7 +7,7 @@ import math
 from typing import Any, Protocol
 
 from schemas import MissionRequest
-from simulator.lateral import LateralParams, LateralState, rk4_step
+from simulator.lateral import LateralParams, LateralState, rk4_step, start_state
 
 
 class FlownAircraft(Protocol):
@@ -33,7 +33,7 @@ class KinematicAircraft:
         )
         self.wind = request.wind.components_m_s
         s = request.start
-        self.lateral = LateralState(s.x_m, s.y_m, math.radians(s.heading_deg), 0.0)
+        self.lateral = start_state(s)
         self.altitude_m = request.altitude_m
 
     def step(self, phi_cmd_rad: float, dt_s: float) -> None:
