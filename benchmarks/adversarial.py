@@ -47,7 +47,7 @@ from services.client import MissionFollower, SubmitError, submit
 
 TOLERANCE = 0.05
 ORDINARY_GAP_S = 2.0
-"""Wall seconds between the ordinary submissions (the issue's eight came within 30 s)."""
+"""Wall seconds between the ordinary submissions."""
 STRANGE_DEADLINE_S = 10.0
 
 

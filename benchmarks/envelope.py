@@ -1,4 +1,4 @@
-"""The flyable envelope's shortest end: lattice route against the least-time flight (issue 4 §6).
+"""The flyable envelope's shortest end: lattice route against the least-time flight.
 
     python benchmarks/envelope.py [--maps 20] [--processes 2] [--json]
 

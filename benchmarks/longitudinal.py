@@ -1,4 +1,5 @@
-"""Longitudinal controller speed (issue 3 §5). Prints a table, or with --json one JSON object.
+"""Longitudinal controller speed (docs/formulation.md longitudinal §5). Prints a table, or with
+--json one JSON object.
 
 1. One MPC step — measured state in, applied input out, the Python call included (observer,
    target, condensed QP update, DAQP solve, warm start) — at Np = 10, 30, 50, in closed loop on

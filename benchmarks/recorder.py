@@ -1,4 +1,4 @@
-"""Recorder and audit speed (issue 6 §5). Prints a table and, last, one JSON line.
+"""Recorder and audit speed (docs/recorder.md, "Figures"). Prints a table and, last, one JSON line.
 
 1. Bare mcap writer and the Recorder without a bus, on the same telemetry payloads.
 2. The recorder process on a real bus: a Python router-mode session on a free loopback port,

@@ -1,4 +1,4 @@
-"""Sweep of the `skytether` preset over seeded maps (issue 4 §6 goals), in parallel processes.
+"""Sweep of the `skytether` preset over seeded maps against its goals, in parallel processes.
 
     python benchmarks/sweep.py [--maps 20] [--processes 2] [--json] [--out FILE] [--paper-steps 3]
                                [--set GROUP.FIELD=VALUE ...]
@@ -6,9 +6,9 @@
 The cases of `skytether reproduce tables` (by default without the slow `paper` preset): the
 default map and ``--maps`` seeded maps × Steps 1–3 × {no wind, 10 m/s at 60°}; ``--paper-steps``
 adds the `paper` preset at those steps and the goal "better than paper where both arrive".
-Prints the §6 goals (arrival, incursions, undefined commands, trend, envelope gaps, Step 3
-against the shortest flyable path) and every `skytether` case that did not arrive or lies more
-than 15 % above the lower envelope.
+Prints the goals (docs/benchmarks.md; arrival, incursions, undefined commands, trend, envelope
+gaps, Step 3 against the shortest flyable path) and every `skytether` case that did not arrive
+or lies more than 15 % above the lower envelope.
 """
 
 from __future__ import annotations

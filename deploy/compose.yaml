@@ -4,7 +4,7 @@
 # not baked into the image); the router authenticates them (users.txt) and enforces the ACL of
 # router.json5. Every service restarts when it dies (restart: unless-stopped); a restarted
 # planner is a new planner on the bus (its successors have taken its missions over).
-# Several hosts: deploy/k8s/ (a router mesh), or docs/deploy.md "A mesh without Kubernetes".
+# Several hosts: deploy/k8s/ (a router mesh), or docs/deploy.md "A mesh without an orchestrator".
 name: skytether
 services:
   router:

@@ -5,8 +5,8 @@ radius r_c at r_c·(EAS/TAS)⁻² = r_c·σ⁻¹ when NAVL1_LIM_BANK is 0 (its d
 grows with the square of the true-to-equivalent airspeed ratio, i.e. with altitude
 (σ = ρ/ρ₀, the density ratio). On top of that the aircraft settles a little outside the
 circle it tracks; ``overshoot_fraction`` is that excess, measured against ArduPlane SITL
-(docs/export.md, "Loiter radius flown"). PX4's fixed-wing guidance (NPFG) tracks the commanded
-radius unless it is below v²/(g tan φ_max); the same overshoot fraction is assumed for it.
+(docs/export.md, "Circles the autopilot flies"). PX4's fixed-wing guidance (NPFG) tracks the
+commanded radius unless it is below v²/(g tan φ_max); the same overshoot fraction is assumed for it.
 
 Pure: no I/O.
 """

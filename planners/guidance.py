@@ -1,4 +1,5 @@
-"""Global guidance over the whole map (issue 4 §2): a 16-connected lattice graph.
+"""Global guidance over the whole map (docs/formulation.md, planner §3): a 16-connected
+lattice graph.
 
 Nodes are the points of a square lattice (``spacing_m``, default 10 m) inside the area (eq. 49);
 each node links to its 16 neighbours at offsets (±1, 0), (±1, ±1), (±2, ±1) and their

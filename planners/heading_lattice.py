@@ -1,4 +1,5 @@
-"""A flyable guidance lattice: position × track direction with turn-radius primitives (issue 4 §2).
+"""A flyable guidance lattice: position × track direction with turn-radius primitives
+(docs/formulation.md, planner §3).
 
 States are (node, k): a point of the square lattice (``spacing_m``) and one of the 16 track
 directions θ_k of the lattice moves (0°, 26.6°, 45°, …). From each state up to five motion
@@ -69,7 +70,7 @@ EXCESS_CAP = 0.25
 """V(x, y, θ) is capped at the node's best direction plus this fraction of the cost of two full
 turns (W_o1 + W_o2)·2·2πR/v: a direction the lattice cannot continue from (its primitives are
 50–70 m long) is usually still flyable by a sharper turn, and uncapped (a full loop) the field
-was too rough for the NLP (docs/formulation.md, planner §2)."""
+is too rough for the NLP (docs/formulation.md, planner §2)."""
 UNIFORM_HEADINGS = 16
 EXCESS_SMOOTH_NODES = 5
 """The heading excess H is the least of H over this many nodes square around a node (per

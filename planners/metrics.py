@@ -1,4 +1,5 @@
-"""Figures of one flown mission (issue 4 §4), from a sampled trajectory at any sampling rate.
+"""Figures of one flown mission (docs/formulation.md, planner §5), from a sampled trajectory at
+any sampling rate.
 
 Integration rule (the same for 100 Hz simulation and 20 Hz telemetry): the samples are joined
 by straight segments, linear in time. Each segment is cut into sub-steps of at most

@@ -1,4 +1,5 @@
-"""The least flight time of the vehicle model from the start to the arrival disc (issue 4 §2, §6).
+"""The least flight time of the vehicle model from the start to the arrival disc
+(docs/formulation.md, planner §3).
 
 The heading lattice's shortest route is an upper bound on the least flight time: its 16 track
 directions and two turn shapes per corner make routes 0.07–1.1 % longer than the continuous

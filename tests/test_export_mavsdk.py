@@ -54,7 +54,7 @@ def test_connection_url_translates_the_deprecated_udp_form() -> None:
 def test_px4_upload_download_equal(export: MissionExport) -> None:
     port = free_udp_port()
     with MavlinkPeer(port, autopilot="px4") as peer:
-        report = upload(export, f"udp://:{port}", **FAST)  # the form, listening
+        report = upload(export, f"udp://:{port}", **FAST)  # the short form udp://:PORT, listening
         stored_mission, stored_fence = peer.items(0), peer.items(1)
     assert report.verified and not report.mismatches and report.error is None
     assert report.autopilot == "px4" and report.home_convention == "px4"

@@ -69,7 +69,7 @@ def test_ardupilot_stores_do_commands_without_a_frame() -> None:
     back = peer_readback(item, "ardupilot")
     assert back["frame"] == 0 and (back["x"], back["y"], back["z"]) == (0, 0, 0.0)
     assert compare([item], [RawItem(**back)], firmware="ardupilot") == []
-    # the old rule (frame as uploaded) calls it a difference; PX4 keeps frame 2
+    # by PX4's rule (frame kept as uploaded) it is a difference; PX4 keeps frame 2
     assert [m.field for m in compare([item], [RawItem(**back)], firmware="px4")] == ["frame"]
     assert peer_readback(item, "px4")["frame"] == 2
 

@@ -50,7 +50,7 @@ def test_design_coefficients_come_from_the_polynomials() -> None:
     assert c.CMa == pytest.approx(-1.498, abs=1e-9)  # the stable sign
     assert c.CMde == pytest.approx(-1.887, abs=1e-9)
     assert c.CMq == pytest.approx(-20.62, abs=1e-9)  # per q·c̄/V: half the q̂ coefficient
-    assert 0.10 < c.k < 0.13  # a least-squares polar fit, the issue quotes ≈ 0.113
+    assert 0.10 < c.k < 0.13  # a least-squares polar fit (≈ 0.113 is also quoted)
 
 
 @pytest.mark.parametrize("model", ["design", "plant"])

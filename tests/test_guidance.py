@@ -1,4 +1,5 @@
-"""planners.guidance: lattice cost-to-go, routes and the lower envelope (issue 4 §2)."""
+"""planners.guidance: lattice cost-to-go, routes and the lower envelope (docs/formulation.md,
+planner §3)."""
 
 from __future__ import annotations
 

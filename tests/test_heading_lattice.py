@@ -1,5 +1,5 @@
 """planners.heading_lattice: flyable primitives, the heading-aware cost-to-go, the flyable
-envelope (issue 4 §2)."""
+envelope (docs/formulation.md, planner §2–3)."""
 
 from __future__ import annotations
 
@@ -184,13 +184,12 @@ def test_a_windy_mission_follows_the_flyable_corridor_not_the_heading_free_one()
 
 
 def test_the_wind_margin_of_the_guidance_leaves_flyable_gaps_open_near_the_target():
-    """Seed 1, 10 m/s at 60°, Step 2: with the guidance clearance at 8 m + 1.5 s × wind (23 m)
-    the heading-free V that leads the last turn radii closes the diagonal gap the flyable lattice
-    takes: 42.6 s of flight (+9.7 % over the lattice's shortest route, 38.81 s) and 25.3 s of
-    disconnection (+5.6 % over the lattice envelope). At 0.5 s × wind (13 m): 40.4 s (+4.2 %;
-    +4.8 % over the least-time flight, 38.58 s) and 24.0 s (−1.5 %); at 0.25 s × wind (10.5 m,
-    the default since the least-time envelope) the same. (Step 1 was this test's case while the
-    approach term was on: 42.9 → 40.7 s.)"""
+    """Seed 1, 10 m/s at 60°, Step 2: the heading-free V that leads the last turn radii must
+    leave open the diagonal gap the flyable lattice takes. With the guidance clearance at
+    8 m + 1.5 s × wind (23 m) it closes it: 42.6 s of flight (+9.7 % over the lattice's shortest
+    route, 38.81 s) and 25.3 s of disconnection (+5.6 % over the lattice envelope). At
+    0.5 s × wind (13 m): 40.4 s (+4.2 %; +4.8 % over the least-time flight, 38.58 s) and 24.0 s
+    (−1.5 %); at 0.25 s × wind (10.5 m, the default) the same."""
     m, env, _planner = fly_sweep_case(1, 2, windy=True)
     assert m.flight_time_s <= 1.07 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.03 * env.disconnection_at(m.flight_time_s)
@@ -198,12 +197,13 @@ def test_the_wind_margin_of_the_guidance_leaves_flyable_gaps_open_near_the_targe
 
 def test_a_time_first_approach_passes_a_zone_beside_the_target_as_the_flyable_route_does():
     """Seed 15, 10 m/s at 60°, Step 3: the target has a zone 90 m from it that the flyable route
-    passes 5.5 m from. With the Dubins approach term on (``APPROACH_TURNS = 3``) the plan kept
-    its line of sight to the target clear of the zone and swung 35 m wide: 39.75 s of flight
+    passes 5.5 m from. A Dubins approach term (measured and rejected: docs/formulation.md,
+    planner §2) kept the plan's line of sight to the target clear of the zone and swung it 35 m
+    wide: 39.75 s of flight
     (+1.3 % over the lattice's shortest route, +2.2 % over the least-time flight, 38.88 s) and
-    30.6 s of disconnection (+16 % over the lattice envelope). Without it (the default):
-    39.34 s (+0.2 %; +1.2 % over the least-time flight) and 30.1 s (+10.5 %); with the guidance
-    wind margin at 0.25 s (the default since) 39.38 s (+1.3 %) and 30.2 s (+11.1 %)."""
+    30.6 s of disconnection (+16 % over the lattice envelope). Without it, guidance wind margin
+    0.5 s: 39.34 s (+0.2 %; +1.2 % over the least-time flight) and 30.1 s (+10.5 %); at the
+    default 0.25 s: 39.38 s (+1.3 %) and 30.2 s (+11.1 %)."""
     m, env, _planner = fly_sweep_case(15, 3, windy=True)
     assert m.flight_time_s <= 1.015 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
@@ -212,19 +212,20 @@ def test_a_time_first_approach_passes_a_zone_beside_the_target_as_the_flyable_ro
 def test_a_time_first_flight_stays_near_the_least_time_one_past_a_zone_before_the_target():
     """Seed 13, 10 m/s at 60°, Step 3: the least-time flight (38.69 s, 30.8 s disconnected)
     passes a zone 306 m before the target 7.0 m from its edge, inside a station's coverage.
-    With the guidance clearance at 8 m + 0.5 s × wind the flight passed it 29.9 m off: 38.99 s
-    and 34.0 s, 15.5 % above the envelope; at 0.25 s × wind 26.8 m off, 38.94 s and 33.3 s
-    (+12.2 %)."""
+    With the guidance clearance at 8 m + 0.5 s × wind the flight passes it 29.9 m off: 38.99 s
+    and 34.0 s, 15.5 % above the envelope; at 0.25 s × wind (the default) 26.8 m off, 38.94 s
+    and 33.3 s (+12.2 %)."""
     m, env, _planner = fly_sweep_case(13, 3, windy=True)
     assert m.flight_time_s <= 1.02 * env.shortest_flight_s
     assert m.disconnection_time_s <= 1.15 * env.disconnection_at(m.flight_time_s)
 
 
 def test_a_crosswind_approach_does_not_circle_the_target():
-    """Seed 6, 10 m/s towards 330°, Step 3 (a wind the sweep does not fly): with the Dubins
-    approach term on, the approach circled beside the target, 152 s of flight (10.7 s outside
-    the area) against a shortest flyable route of 53.5 s; without it 53.4 s. Four more such
-    loops in the 160 flights of that check (docs/benchmarks.md, "Approach term off")."""
+    """Seed 6, 10 m/s towards 330°, Step 3 (a wind the sweep does not fly): with a Dubins
+    approach term (rejected, docs/formulation.md planner §2) the approach circles beside the
+    target, 152 s of flight (10.7 s outside the area) against a shortest flyable route of
+    53.5 s; without it 53.4 s. That term loops four more of the 160 flights of that check
+    (docs/benchmarks.md, "Approach term off")."""
     m, env, _planner = fly_sweep_case(6, 3, windy=True,
                                       wind=WindSpec(speed_m_s=10.0, towards_deg=330.0))
     assert m.flight_time_s <= 1.05 * env.shortest_flight_s

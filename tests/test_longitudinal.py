@@ -1,4 +1,5 @@
-"""LQR and MPC (simulator/control) on the GTM plant model: the issue's goals as tests."""
+"""LQR and MPC (simulator/control) on the GTM plant model: the step goals as tests
+(docs/formulation.md, longitudinal §3)."""
 
 from __future__ import annotations
 
@@ -72,7 +73,8 @@ def test_state_disturbance_model_is_offset_free_under_model_mismatch() -> None:
 
 
 def test_mpc_step_meets_the_goals(step_metrics: dict[str, dict]) -> None:
-    """Goals on the plant model (issue §4): V settles ≤ 2.0 s, θ ≤ 4.5 s, overshoot ≤ 2 %."""
+    """Goals on the plant model (docs/formulation.md, longitudinal §3): V settles ≤ 2.0 s,
+    θ ≤ 4.5 s, overshoot ≤ 2 %."""
     m = step_metrics["mpc"]
     assert m["V"]["settling_s"] is not None and m["V"]["settling_s"] <= 2.0
     assert m["theta"]["settling_s"] is not None and m["theta"]["settling_s"] <= 4.5

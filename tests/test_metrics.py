@@ -1,4 +1,5 @@
-"""planners.metrics: the integration rule holds at any sampling rate (issue 4 §4)."""
+"""planners.metrics: the integration rule holds at any sampling rate (docs/formulation.md,
+planner §5)."""
 
 from __future__ import annotations
 

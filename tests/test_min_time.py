@@ -1,5 +1,5 @@
 """planners.min_time: the continuous least-time flight that anchors the flyable envelope's
-shortest end (issue 4 §2, §6)."""
+shortest end (docs/formulation.md, planner §3)."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def test_a_target_behind_costs_the_dubins_turn_plus_the_roll_lag():
                                     req.vehicle.turn_radius_m)[0]) - 15.0) / V
     tau = req.vehicle.roll_time_constant_s
     assert dubins <= env.shortest_flight_s <= dubins + 2 * tau + 0.2
-    # and the lattice alone, whose turns are two shapes per 22.5° corner, was slower
+    # and the lattice alone, whose turns are two shapes per 22.5° corner, is slower
     assert env.shortest_flight_s < flyable_envelope(req, least_time=False).shortest_flight_s
 
 

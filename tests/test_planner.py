@@ -1,4 +1,5 @@
-"""planners.trajectory: dynamics, receding horizon, fallback, presets (issue 4 §1, §3, §7)."""
+"""planners.trajectory: dynamics, receding horizon, fallback, presets (docs/formulation.md,
+planner §1–4a)."""
 
 from __future__ import annotations
 
@@ -123,7 +124,7 @@ def test_solver_failure_falls_back_counted_and_safe():
 
 
 def test_missions_on_one_map_share_one_built_nlp_and_each_flies_its_own_target():
-    """The NLP is built once per map and horizon (issue 4 §1): the target is a parameter, so two
+    """The NLP is built once per map and horizon: the target is a parameter, so two
     missions on one map with different targets and starts use one solver and both arrive."""
     from planners.trajectory.horizon_nlp import nlp_key
     from planners.trajectory.options import NlpOptions

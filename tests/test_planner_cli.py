@@ -1,4 +1,4 @@
-"""``skytether pareto`` and ``skytether reproduce tables`` end to end (issue 4 §5), as a user runs
+"""``skytether pareto`` and ``skytether reproduce tables`` end to end, as a user runs
 them: a subprocess of the console entry, files written and read back."""
 
 from __future__ import annotations

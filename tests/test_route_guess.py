@@ -1,5 +1,6 @@
-"""The NLP's route candidate (issue 4 §1–2): the flyable lattice's route from any state, a pure
-pursuit along it, and a mission the warm start alone flies through the wrong corridor."""
+"""The NLP's route candidate (docs/formulation.md, planner §2): the flyable lattice's route from
+any state, a pure pursuit along it, and a mission the warm start alone flies through the wrong
+corridor."""
 
 from __future__ import annotations
 

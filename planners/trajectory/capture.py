@@ -19,7 +19,7 @@ The candidates, simulated together (vectorised over candidates):
   pursuit: what a pilot flies when the target lies inside the turning circle;
 - *committed*: the rest of the capture flown since the last replan, then pursuit. Its cost falls
   by the cost of the time flown at every replan, so the committed cost is a decreasing
-  measure and the flight cannot circle (docs/formulation.md, planner §5);
+  measure and the flight cannot circle (docs/formulation.md, planner §4a);
 - *given prefixes*: e.g. the NLP's horizon, continued by pursuit of the target or of the route:
   the planner flies the NLP's plan only if it captures too and costs no more than the best
   capture.

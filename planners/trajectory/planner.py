@@ -1,4 +1,5 @@
-"""MissionPlanner: one request's receding-horizon planner, built once (issue 4 §3).
+"""MissionPlanner: one request's receding-horizon planner, built once
+(docs/formulation.md, planner §2–4a).
 
 Pure: no clock. Solve time is CasADi's ``t_wall_total``; the budget is IPOPT's
 ``max_wall_time`` / ``max_cpu_time`` (``planner.solve_budget_s``).
@@ -379,7 +380,7 @@ class MissionPlanner:
         every zone (`paper` preset, planners/geofence.py) or inside the area (`skytether`,
         planners/escape.py), unless it arrives on the way; not the zones for `skytether`, whose
         horizons often end in corridors between zones that no constant turn clears (the
-        guidance route does): 16 → 415 fallbacks in the sweep."""
+        guidance route does: with that test the sweep had 415 fallbacks against 16)."""
         fine: list[tuple[float, float]] = []
         flown = rollout(state, cmds, dt, self.request, fine)
         if not zones_clear(np.array(fine), self.request, tol_m=-zone_margin_m):

@@ -1,4 +1,5 @@
-"""Table 3/4 equivalents and the issue's §6 goals from flown cases (pure: no I/O)."""
+"""Table 3/4 equivalents and the sweep's goals (docs/benchmarks.md) from flown cases (pure:
+no I/O)."""
 
 from __future__ import annotations
 

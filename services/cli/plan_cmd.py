@@ -1,4 +1,4 @@
-"""``skytether plan`` / ``skytether pareto`` / ``skytether reproduce tables`` (issue 4 §5).
+"""``skytether plan`` / ``skytether pareto`` / ``skytether reproduce tables``.
 
 One mission flown offline (the planner plus the kinematic vehicle of simulator/, in-process,
 no bus), its metrics, the trade-off against the graph lower envelope, and the paper's Steps 1–3.

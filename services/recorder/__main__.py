@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def on_signal(*_: object) -> None:
         stop.set()
-        # a stop that hangs (once in CI, 2026-12-13: no exit 20 s after SIGTERM) prints every
+        # a stop that hangs (seen once in CI: no exit 20 s after SIGTERM) prints every
         # thread's stack to stderr, so the next one says where
         faulthandler.dump_traceback_later(STOP_REPORT_S, exit=False)
 

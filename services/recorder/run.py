@@ -31,7 +31,8 @@ class _Lookups:
 
     Replies come through a FIFO channel per query, read by the recorder's loop: no Python
     callback runs on Zenoh's threads, so closing the session never waits on one (a class of
-    close-time deadlocks of zenoh-python, cf. its issue #434)."""
+    close-time deadlocks of zenoh-python, upstream:
+    https://github.com/eclipse-zenoh/zenoh-python/issues/434)."""
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session

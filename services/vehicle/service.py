@@ -35,8 +35,9 @@ from services.vehicle.models import FlownAircraft
 log = logging.getLogger("skytether.vehicle")
 BUILD_LOCK = threading.Lock()
 """Aircraft are built one at a time: each mission's aircraft is made in its own thread, and the
-GTM design (CasADi trim and Jacobians, built on first use per design point) is not thread-safe;
-20 simultaneous mission starts segfaulted in libcasadi in 2 of 5 load runs (2026-12-13)."""
+GTM design (CasADi trim and Jacobians, built on first use per design point) is not thread-safe:
+built concurrently for 20 simultaneous mission starts it segfaulted libcasadi in 2 of 5 load
+runs."""
 
 TICK_S = 0.05
 WAITING_BOUND_S = 60.0

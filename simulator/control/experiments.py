@@ -1,4 +1,5 @@
-"""Closed-loop experiments on the plant model (issue §4, the paper's Figure 4) and their metrics.
+"""Closed-loop experiments on the plant model (docs/formulation.md longitudinal §3, the paper's
+Figure 4) and their metrics.
 
 Scenarios (references and disturbances are functions of time; everything is seeded):
 * ``step``: +2 m/s on V and +2° on θ at t = 1 s, 20 s (the paper's Figure 4 test);
@@ -233,7 +234,7 @@ def channel_metrics(tr: Trace, ch: int, step_size: float) -> dict[str, float | N
 
 
 def metrics(tr: Trace) -> dict[str, Any]:
-    """The issue's M: {"V": C, "theta": C, "constraint_violations", "step_us_median", ...}."""
+    """The metrics M: {"V": C, "theta": C, "constraint_violations", "step_us_median", ...}."""
     med = float(np.median(tr.step_s) * 1e6) if tr.step_s else None
     return {
         "V": channel_metrics(tr, 0, STEP_V_M_S if tr.scenario.name == "step" else WIND_STEP_M_S),
