@@ -170,7 +170,7 @@ def table_markdown(summary: dict[str, Any]) -> str:
             lines.append(f"| {preset}: flyable envelope at that flight time (s) | "
                          + " | ".join(_f(x) for x in r["flyable_disconnection_s"]) + " |")
         lines.append("")
-    lines += ["## Goals (issue 4 §6)", "", "| goal | measured |", "|---|---|"]
+    lines += ["## Goals", "", "| goal | measured |", "|---|---|"]
     for k, v in summary["goals"].items():
         lines.append(f"| {k} | {_f(v)} |")
     lines.append("")
