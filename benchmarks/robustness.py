@@ -34,10 +34,12 @@ def _fly(job: tuple[int, list[str]]) -> dict[str, Any]:
     from planners.guidance import GuidanceInfeasible
     from planners.robustness import judge, random_mission, reference, refusal_failures
     from planners.trajectory import MissionPlanner, fly_offline
-    from planners.trajectory.options import SkytetherOptions, with_overrides
+    from planners.trajectory.options import SkytetherOptions, offline_options, with_overrides
 
     seed, settings = job
-    options = with_overrides(SkytetherOptions(), settings)
+    base = offline_options("skytether")
+    assert isinstance(base, SkytetherOptions)
+    options = with_overrides(base, settings)
     drawn = random_mission(seed)
     req = drawn.request
     w = resolve_weights(req)

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def _case(job: tuple[int, str, int, str, list[str]]) -> dict[str, Any]:
     from planners.scenarios import default_mission
-    from planners.trajectory.options import SkytetherOptions, with_overrides
+    from planners.trajectory.options import SkytetherOptions, offline_options, with_overrides
     from schemas.mission import WindSpec
     from services.cli.common import CliError
     from services.cli.plan_cmd import (
@@ -53,7 +53,9 @@ def _case(job: tuple[int, str, int, str, list[str]]) -> dict[str, Any]:
         fly = flyable_envelope_for(req)
     except CliError:  # reported as NaN (not judged) instead of ending the sweep
         fly = None
-    run = run_mission(req, bar=False, options=(with_overrides(SkytetherOptions(), settings)
+    base = offline_options("skytether")
+    assert isinstance(base, SkytetherOptions)
+    run = run_mission(req, bar=False, options=(with_overrides(base, settings)
                                                if preset == "skytether" else None))
     m = run.metrics
     return {

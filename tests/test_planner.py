@@ -123,6 +123,24 @@ def test_solver_failure_falls_back_counted_and_safe():
     assert abs(last.roll_cmd_rad(last.end_s + 100.0)) == pytest.approx(math.radians(30.0))
 
 
+def test_an_offline_flight_does_not_depend_on_the_solve_budget_but_the_service_does():
+    """Offline (``NlpOptions.realtime`` False, what ``fly_offline`` and ``skytether plan`` use)
+    the iteration cap alone bounds a solve: a 0.1 ms budget flies exactly what the default
+    budget flies. In real time (the planner service) the same budget stops every solve."""
+    from planners.trajectory.options import NlpOptions, SkytetherOptions
+
+    req = small_request(zones=[(235.0, 250.0, 25.0)], time_limit=30.0)
+    tight = req.model_copy(deep=True)
+    tight.planner.solve_budget_s = 1e-4
+    a, b = fly_offline(req), fly_offline(tight)
+    assert a.metrics.reached and a.metrics.fallbacks == b.metrics.fallbacks == 0
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.roll_cmd, b.roll_cmd)
+    service = MissionPlanner(tight, SkytetherOptions(nlp=NlpOptions(realtime=True)))
+    out = service.plan(LateralState(req.start.x_m, req.start.y_m,
+                                    math.radians(req.start.heading_deg)), 0.0)
+    assert out.stats.fallback and "Time" in out.stats.status
+
+
 def test_missions_on_one_map_share_one_built_nlp_and_each_flies_its_own_target():
     """The NLP is built once per map and horizon: the target is a parameter, so two
     missions on one map with different targets and starts use one solver and both arrive."""

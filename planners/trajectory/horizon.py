@@ -186,8 +186,9 @@ class SkytetherHorizon:
                                    None if cold else lam_x, cold=cold)
         self.solves += 1
         self._last = (x0, p, u_prev, t_s)
-        # only while the warm solve left half the budget: the two together stay within 1.5 ×
-        if self._route_due(x0) and res.solve_ms < 500.0 * self.request.planner.solve_budget_s:
+        # in real time only while the warm solve left half the budget (the two within 1.5 ×)
+        if self._route_due(x0) and (not self.options.nlp.realtime
+                                    or res.solve_ms < 500.0 * self.request.planner.solve_budget_s):
             res, z, lg, lx = self._route_candidate(x0, p, u_prev, (res, z, lg, lx))
         if res.success:
             self.failures = 0

@@ -34,7 +34,7 @@ from planners.casadi_model import bspline3, rk4
 from planners.heading_lattice import UNIFORM_HEADINGS
 from planners.trajectory.base import Array, HorizonSolution, ipopt_options, solver_stats
 from planners.trajectory.layout import StageLayout
-from planners.trajectory.options import NlpOptions
+from planners.trajectory.options import OFFLINE_GUARD_S, NlpOptions
 from schemas.mission import MissionRequest
 
 FAR = 1e6
@@ -244,14 +244,15 @@ class HorizonNlp:
         self.z = ca.vertcat(*stages)
         nlp = {"x": self.z, "f": J, "g": ca.vertcat(*g), "p": p}
         self.solver_name = o.solver
+        budget = ps.solve_budget_s if o.realtime else OFFLINE_GUARD_S
         self.solver = ca.nlpsol("skytether", o.solver.split(":")[0], nlp,
-                                _solver_options(o, ps.solve_budget_s, equality, warm=True))
+                                _solver_options(o, budget, equality, warm=True))
         # a second instance with IPOPT's default (cold) initialisation, used after a failure:
         # a warm start from a rejected or shifted plan with μ_init = 1e-3 tended to stay stuck
         self.cold_solver = self.solver
         if o.solver == "ipopt":
             self.cold_solver = ca.nlpsol("skytether_cold", "ipopt", nlp, _solver_options(
-                o, ps.solve_budget_s, equality, warm=False))
+                o, budget, equality, warm=False))
         self.lbg = np.array(lbg)
         self.ubg = np.array(ubg)
         n = int(self.z.shape[0])

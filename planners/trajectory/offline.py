@@ -18,6 +18,7 @@ import numpy as np
 from planners.escape import lateral_params
 from planners.metrics import mission_metrics
 from planners.trajectory.base import Array
+from planners.trajectory.options import offline_options
 from planners.trajectory.planner import MissionPlanner
 from schemas.messages import MissionMetrics, SolveStats
 from schemas.mission import MissionRequest
@@ -53,7 +54,7 @@ def fly_offline(request: MissionRequest,
                 progress: Callable[[float, float], None] | None = None,
                 planner: MissionPlanner | None = None) -> OfflineRun:
     """Fly one mission; ``progress(t_s, remaining_m)`` is called after every replan."""
-    planner = planner or MissionPlanner(request)
+    planner = planner or MissionPlanner(request, offline_options(request.planner.preset))
     params = lateral_params(request)
     wx, wy = request.wind.components_m_s
     ps = request.planner

@@ -61,6 +61,12 @@ class NlpOptions:
     benchmarks/planner.py."""
     max_iter: int = 60
     """IPOPT's iteration cap (an iteration limit is a failure, then a fallback)."""
+    realtime: bool = True
+    """True (the planner service): IPOPT stops at the request's ``solve_budget_s`` of wall and
+    CPU time, and the route candidate is solved only while the warm solve left half of it.
+    False (offline flights: ``skytether plan``, the sweep and robustness benchmarks): the
+    iteration cap alone, and the route candidate at every due replan, so an offline flight is
+    the same on any machine under any load (``OFFLINE_GUARD_S`` stops a runaway solve)."""
     acceptable_iter: int = 1
     """IPOPT stops at the first iterate within its acceptable tolerance (1e-2): every plan is
     rollout-checked before it is flown and the next solve polishes it."""
@@ -194,8 +200,21 @@ PresetOptions = SkytetherOptions | PaperOptions
 PresetName = Literal["skytether", "paper"]
 
 
+OFFLINE_GUARD_S = 30.0
+"""Wall and CPU limit of one solve when ``NlpOptions.realtime`` is False."""
+
+
 def default_options(preset: PresetName) -> PresetOptions:
+    """The planner service's settings of a preset."""
     return SkytetherOptions() if preset == "skytether" else PaperOptions()
+
+
+def offline_options(preset: PresetName) -> PresetOptions:
+    """A preset's settings for an offline flight: the service's, without the real-time budget
+    (``NlpOptions.realtime``; the `paper` preset keeps its budget)."""
+    if preset == "paper":
+        return PaperOptions()
+    return SkytetherOptions(nlp=NlpOptions(realtime=False))
 
 
 def with_overrides(options: SkytetherOptions, settings: list[str]) -> SkytetherOptions:

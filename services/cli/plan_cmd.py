@@ -18,7 +18,7 @@ from planners.ahp import resolve_weights
 from planners.guidance import Envelope, GuidanceInfeasible, lower_envelope
 from planners.scenarios import DEFAULT_SEED, default_mission
 from planners.trajectory import MissionPlanner, OfflineRun, fly_offline
-from planners.trajectory.options import PresetOptions
+from planners.trajectory.options import PresetOptions, offline_options
 from schemas.mission import AhpJudgment, MissionRequest, ObjectiveWeights, WindSpec
 from services.cli.common import CliError, describe, handles_errors, load_model, print_json
 
@@ -100,7 +100,8 @@ def run_mission(req: MissionRequest, *, bar: bool = True, desc: str = "flying",
 
     d0 = math.hypot(req.target.x_m - req.start.x_m, req.target.y_m - req.start.y_m)
     try:
-        planner = MissionPlanner(req, options)
+        planner = MissionPlanner(req, options if options is not None
+                                 else offline_options(req.planner.preset))
     except GuidanceInfeasible as exc:
         raise CliError(str(exc)) from None
     with tqdm(total=round(d0), desc=desc, unit="m", disable=not bar, leave=False) as pbar:
