@@ -1,4 +1,4 @@
-"""Sweep of the `skytether` preset over seeded maps (issue 4 §6 goals), in parallel processes.
+"""Sweep of the `skytether` preset over seeded maps against its goals, in parallel processes.
 
     python benchmarks/sweep.py [--maps 20] [--processes 2] [--json] [--out FILE] [--paper-steps 3]
                                [--set GROUP.FIELD=VALUE ...]
@@ -6,9 +6,9 @@
 The cases of `skytether reproduce tables` (by default without the slow `paper` preset): the
 default map and ``--maps`` seeded maps × Steps 1–3 × {no wind, 10 m/s at 60°}; ``--paper-steps``
 adds the `paper` preset at those steps and the goal "better than paper where both arrive".
-Prints the §6 goals (arrival, incursions, undefined commands, trend, envelope gaps, Step 3
-against the shortest flyable path) and every `skytether` case that did not arrive or lies more
-than 15 % above the lower envelope.
+Prints the goals (docs/benchmarks.md; arrival, incursions, undefined commands, trend, envelope
+gaps, Step 3 against the shortest flyable path) and every `skytether` case that did not arrive
+or lies more than 15 % above the lower envelope.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def _case(job: tuple[int, str, int, str, list[str]]) -> dict[str, Any]:
     from planners.scenarios import default_mission
-    from planners.trajectory.options import SkytetherOptions, with_overrides
+    from planners.trajectory.options import SkytetherOptions, offline_options, with_overrides
     from schemas.mission import WindSpec
     from services.cli.common import CliError
     from services.cli.plan_cmd import (
@@ -53,7 +53,9 @@ def _case(job: tuple[int, str, int, str, list[str]]) -> dict[str, Any]:
         fly = flyable_envelope_for(req)
     except CliError:  # reported as NaN (not judged) instead of ending the sweep
         fly = None
-    run = run_mission(req, bar=False, options=(with_overrides(SkytetherOptions(), settings)
+    base = offline_options("skytether")
+    assert isinstance(base, SkytetherOptions)
+    run = run_mission(req, bar=False, options=(with_overrides(base, settings)
                                                if preset == "skytether" else None))
     m = run.metrics
     return {

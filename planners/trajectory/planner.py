@@ -1,4 +1,5 @@
-"""MissionPlanner: one request's receding-horizon planner, built once (issue 4 §3).
+"""MissionPlanner: one request's receding-horizon planner, built once
+(docs/formulation.md, planner §2–4a).
 
 Pure: no clock. Solve time is CasADi's ``t_wall_total``; the budget is IPOPT's
 ``max_wall_time`` / ``max_cpu_time`` (``planner.solve_budget_s``).
@@ -35,7 +36,7 @@ from planners.trajectory.options import (
 from planners.trajectory.route_guess import pursue
 from schemas.messages import HorizonState, SolveStats
 from schemas.mission import MissionRequest, ObjectiveWeights
-from simulator.lateral import LateralState
+from simulator.lateral import LateralState, start_state
 
 if TYPE_CHECKING:
     from planners.heading_lattice import HeadingField
@@ -232,9 +233,8 @@ class MissionPlanner:
     def plan(self, state: LateralState, t_s: float) -> PlanOutcome:
         """Solve from the measured state at mission time t_s; never an undefined command."""
         first, self._first = self._first, None
-        if first is not None and t_s == 0.0 and state == LateralState(
-                self.request.start.x_m, self.request.start.y_m,
-                math.radians(self.request.start.heading_deg)):
+        if first is not None and t_s == 0.0 and state == start_state(
+                self.request.start):
             return first  # solved at admission
         x0 = _state_array(state)
         u_prev = self.last.roll_cmd_rad(t_s) if self.last is not None else 0.0
@@ -379,7 +379,7 @@ class MissionPlanner:
         every zone (`paper` preset, planners/geofence.py) or inside the area (`skytether`,
         planners/escape.py), unless it arrives on the way; not the zones for `skytether`, whose
         horizons often end in corridors between zones that no constant turn clears (the
-        guidance route does): 16 → 415 fallbacks in the sweep."""
+        guidance route does: with that test the sweep had 415 fallbacks against 16)."""
         fine: list[tuple[float, float]] = []
         flown = rollout(state, cmds, dt, self.request, fine)
         if not zones_clear(np.array(fine), self.request, tol_m=-zone_margin_m):
