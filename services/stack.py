@@ -84,9 +84,9 @@ def wait_alive(endpoint: str, expected: dict[str, int], timeout_s: float = 60.0)
         while time.monotonic() < deadline:
             seen = {}
             for reply in session.liveliness().get(keys.ALIVE_ANY, timeout=1.0):
-                if reply.ok is not None:
-                    role = str(reply.ok.key_expr).split("/")[3]
-                    seen[role] = seen.get(role, 0) + 1
+                who = keys.alive_of(reply.ok.key_expr) if reply.ok is not None else None
+                if who is not None:
+                    seen[who[0]] = seen.get(who[0], 0) + 1
             if all(seen.get(r, 0) >= n for r, n in expected.items()):
                 return seen
             time.sleep(0.2)

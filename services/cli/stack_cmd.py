@@ -156,9 +156,9 @@ def _status(args: argparse.Namespace) -> int:
 
         alive: dict[str, list[str]] = {}
         for reply in session.liveliness().get(keys.ALIVE_ANY, timeout=1.5):
-            if reply.ok is not None:
-                parts = str(reply.ok.key_expr).split("/")
-                alive.setdefault(parts[3], []).append(parts[4])
+            who = keys.alive_of(reply.ok.key_expr) if reply.ok is not None else None
+            if who is not None:
+                alive.setdefault(who[0], []).append(who[1])
         if args.json:
             print_json({"alive": alive})
         else:
@@ -207,8 +207,9 @@ def _health(args: argparse.Namespace) -> int:
                 from services.bus import keys
 
                 for reply in session.liveliness().get(keys.alive(role, "*"), timeout=1.0):
-                    if reply.ok is not None:
-                        name = str(reply.ok.key_expr).rsplit("/", 1)[-1]
+                    who = keys.alive_of(reply.ok.key_expr) if reply.ok is not None else None
+                    if who is not None:
+                        name = who[1]
                         if name.startswith(prefix):
                             print(f"healthy: {role} {name} is live on the bus")
                             return 0
