@@ -220,6 +220,11 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
             f.done.wait(600 / speed)
         wall = time.perf_counter() - t0
         completed = sum(1 for f in followers if f.final and f.final.state == "completed")
+        outcomes: dict[str, int] = {}
+        for f in followers:
+            if f.final is not None and f.final.state not in ("completed", "rejected"):
+                why = f"{f.final.state}: {(f.final.reason or '')[:90]}"
+                outcomes[why] = outcomes.get(why, 0) + 1
         misses = solves = 0
         incursions = 0
         finals: dict[str, tuple[float, float, float]] = {}
@@ -271,6 +276,7 @@ def run(n: int, k: int, speed: float, tmp: Path, record: Path | None = None,
         "vs_offline": against_offline(finals, offline(reqs)) if offline else None,
         "admitted": admitted,
         "completed": completed,
+        "not_completed": outcomes,
         "busy": busy,
         "plan_age_s": {"p50": round(percentile(ages, 50), 3),
                        "p99": round(percentile(ages, 99), 3),
@@ -344,6 +350,8 @@ def main() -> int:
                           f"{jf['p99']} ms max {jf['max']} ms, CPU share p50 "  # type: ignore[index]
                           f"{jf['cpu_share_p50']} p10 {jf['cpu_share_p10']}",  # type: ignore[index]
                           flush=True)
+                    if row["not_completed"]:
+                        print(f"      admitted, not completed: {row['not_completed']}", flush=True)
                     cpm, vo = row["cpu_per_mission_s"], row["vs_offline"]
                     print(f"      CPU per mission-second: planner {cpm['planner']} vehicle "  # type: ignore[index]
                           f"{cpm['vehicle']} core; {row['mission_seconds']} mission-s flown; "  # type: ignore[index]

@@ -237,11 +237,20 @@ def test_the_capacity_follows_the_cpu_share_the_workers_get() -> None:
     assert a.configured_capacity() == 1.2
 
 
+def test_late_telemetry_does_not_read_as_a_faster_fleet() -> None:
+    """A ×1 vehicle whose first sample reaches the planner 0.4 s late, the rest on time."""
+    a = ledger()
+    assert a.admit(quote(a, "m")) is None  # type: ignore[arg-type]
+    for k in range(200):
+        a.observe_clock("m", 0.05 * (k + 1), 0.05 * k + (0.4 if k == 0 else 0.0))
+    assert 0.95 < a.speed_of("m") < 1.15
+
+
 def test_a_fleet_at_speed_k_makes_missions_k_times_dearer() -> None:
     a = ledger()
     assert a.admit(quote(a, "m")) is None  # type: ignore[arg-type]
     before = a.admitted_cost()
-    for k in range(100):  # telemetry every 0.05 s of mission time, 4 times faster than the wall
+    for k in range(400):  # telemetry every 0.05 s of mission time, 4 times faster than the wall
         a.observe_clock("m", 0.05 * (k + 1), 0.0125 * k)
     assert a.speed_of("m") == pytest.approx(4.0, rel=1e-6)
     assert a.admitted_cost() == pytest.approx(4 * before)

@@ -19,6 +19,7 @@ from services.bus import keys
 from services.bus.codec import JSON, decode, encode, payload_bytes
 from services.bus.session import open_client
 from services.client import SubmitError, submit, submit_request
+from services.planner.admission import AdmissionSettings
 from services.planner.service import PlannerConfig, PlannerService, Watchdogs
 from services.planner.workers import PoolSettings
 
@@ -108,6 +109,29 @@ def test_strange_missions_are_refused_by_name_and_busy_is_by_cost(
         assert isinstance(reply, ErrorReply) and reply.code == "busy"
         assert "capacity is 0.12 solver-s/s" in reply.message
     finally:
+        session.close()
+
+
+def test_a_burst_of_busy_submissions_builds_nothing_in_the_workers(
+        router_endpoint: str) -> None:
+    """Refused missions get no warm copy: a burst of them must not fill the workers with
+    builds while the admitted missions wait for their replans."""
+    session = open_client(router_endpoint)
+    cfg = PlannerConfig(pool=PoolSettings(workers=1, spares=0),
+                        admission=AdmissionSettings(workers=1, capacity_s_per_s=0.12))
+    svc = PlannerService(session, "p0", cfg)
+    svc.start()
+    try:
+        assert submit_request(session, quick_mission("first", "v1")).state == "accepted"
+        for k in range(6):
+            with pytest.raises(SubmitError) as info:
+                submit_request(session, quick_mission(f"burst-{k}", f"vb{k}"))
+            assert info.value.reply.code == "busy"
+        standby = [m for w in svc.pool._workers for m in w.standby]
+        assert standby == [], standby
+        assert svc.counters["busy"] == 6
+    finally:
+        svc.stop()
         session.close()
 
 

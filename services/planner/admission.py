@@ -46,8 +46,10 @@ SHARE_EWMA = 0.05
 the machine, not one replan)."""
 MIN_SHARE = 0.1
 """The capacity never falls below this share of the configured one."""
-SPEED_WINDOW_S = 1.0
-"""Wall seconds of telemetry over which a vehicle's clock speed is measured."""
+SPEED_WINDOW_S = 3.0
+"""Wall seconds of telemetry over which a vehicle's clock speed is measured: samples reach a busy
+planner up to a few hundred milliseconds late, which must not read as a faster fleet (over 1 s
+a 0.4 s delay read ×1.4 at ×1 and withdrew a mission)."""
 DEFAULT_NODES = 24
 """Nodes of the default horizon (6 s at 0.25 s), the unit of the prior."""
 

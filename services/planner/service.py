@@ -570,11 +570,12 @@ class PlannerService:
     def _receive(self, raw: bytes) -> tuple[MissionStatus | None, ErrorReply | None] | None:
         """A submission by get or put: registered everywhere, answered by its owner only.
 
-        Returns (status, error) when this planner is the one to answer, None otherwise.
+        Returns (status, error) when this planner is the one to answer, None otherwise. Warm
+        copies are built only for placed missions (here by the primary, elsewhere on their
+        ``accepted`` status): a burst of submissions refused ``busy`` must not fill the workers
+        with builds while the admitted missions wait for their replans.
         """
         status, error, key = self._admit(raw)
-        if status is not None:
-            self._standby(status.mission_id)
         with self.lock:
             primary = owner(key, self.live)
         if primary != self.instance:
@@ -585,6 +586,8 @@ class PlannerService:
             status, error = self._place(status)
         if error is not None:
             self.counters["rejected"] += 1
+        elif status is not None:
+            self._standby(status.mission_id)
         return status, error
 
     def _on_submit(self, query: zenoh.Query) -> None:
