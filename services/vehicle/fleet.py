@@ -12,15 +12,15 @@ or leaves between two ticks, never during one.
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
 from schemas import MissionRequest
+from services.vehicle.gtm_adapter import aircraft_spec
 from services.vehicle.models import FlownAircraft, KinematicAircraft
-from simulator.fleet import AircraftSpec, Fleet, FleetSettings, PreparedAircraft
-from simulator.lateral import LateralParams, LateralState, start_state
+from simulator.fleet import Fleet, FleetSettings, PreparedAircraft
+from simulator.lateral import LateralState
 
 
 class VehicleFleet(Protocol):
@@ -33,23 +33,6 @@ class VehicleFleet(Protocol):
     def remove(self, mission_id: str) -> None: ...
 
     def step(self, commands: Mapping[str, float], dt_s: float) -> None: ...
-
-
-def aircraft_spec(request: MissionRequest, controller: str = "mpc") -> AircraftSpec:
-    """The mission's aircraft: its airspeed, roll lag, bank limit, wind, turbulence and seed,
-    at its start pose and altitude."""
-    v, s, w = request.vehicle, request.start, request.wind
-    return AircraftSpec(
-        controller=controller,  # type: ignore[arg-type]
-        wind=w.components_m_s,
-        turbulence=None if w.turbulence == "none" else w.turbulence,
-        seed=w.seed,
-        start=start_state(s),
-        lateral=LateralParams(airspeed_m_s=v.airspeed_m_s,
-                              roll_time_constant_s=v.roll_time_constant_s,
-                              bank_limit_rad=math.radians(v.bank_limit_deg)),
-        altitude_m=request.altitude_m,
-    )
 
 
 class FleetMember:
