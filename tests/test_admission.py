@@ -258,6 +258,18 @@ def test_a_fleet_at_speed_k_makes_missions_k_times_dearer() -> None:
     assert quote(a, "next").speed == pytest.approx(4.0, rel=1e-6)  # type: ignore[attr-defined]
 
 
+def test_a_late_mission_within_the_planners_capacity_degrades_but_flies_on() -> None:
+    """Replans late on a busy machine (or dearer near the target) stretch the mission's replan
+    period; while all missions together measure under the capacity it is never failed."""
+    a = ledger(calibrate_solves=4)
+    assert a.admit(quote(a, "m")) is None  # type: ignore[arg-type]
+    for _ in range(4):
+        a.observe_replan("m", 0.010)
+    verdicts = [a.observe_replan("m", 0.040, wall_window_s=0.010).verdict for _ in range(60)]
+    assert "degraded" in verdicts and "failed" not in verdicts
+    assert a.cost("m").period_s == 0.5  # type: ignore[union-attr]
+
+
 def test_budgets_follow_the_first_replans_and_overruns_degrade_then_fail_alone() -> None:
     a = ledger(capacity_s_per_s=0.3, calibrate_solves=4)
     assert a.admit(quote(a, "cheap")) is None  # type: ignore[arg-type]

@@ -328,6 +328,9 @@ class AdmissionControl:
             m.over += 1
             if m.over < s.calibrate_solves:
                 return Decision("ok", m.period_s)
+            if sum(x.measured for x in self._missions.values()) <= self.capacity():
+                m.over = 0  # its overrun takes nothing the others need: it flies on, degraded
+                return Decision("ok", m.period_s)
             return Decision("failed", m.period_s,
                             f"its replans take {1e3 * m.measured_job_s:.1f} ms of solver time "
                             f"(budget {1e3 * m.budget_job_s:.1f} ms) even at the longest "
