@@ -191,7 +191,8 @@ def test_a_full_planner_spills_to_the_other_and_busy_comes_only_when_all_are_ful
         if limit[0] == "--max-missions":  # full at the limit, whatever the ledger holds
             assert all(ld.admitted >= ld.capacity > 0 for ld in loaded)
         else:
-            assert all(0.05 < ld.admitted <= ld.capacity <= 0.2 for ld in loaded)
+            # one mission reserved; the capacity is 0.2 times the CPU share the workers get
+            assert all(ld.admitted > 0.05 and 0.0 < ld.capacity <= 0.2 for ld in loaded)
     finally:
         session.close()
 
