@@ -182,7 +182,10 @@ class AdmissionControl:
         """Solver-seconds per second the missions spend, as measured (expected before their
         first replan)."""
         with self._lock:
-            return sum(m.measured for m in self._missions.values())
+            return self._measured()
+
+    def _measured(self) -> float:
+        return sum(m.measured for m in self._missions.values())
 
     def missions(self) -> int:
         with self._lock:
@@ -328,7 +331,7 @@ class AdmissionControl:
             m.over += 1
             if m.over < s.calibrate_solves:
                 return Decision("ok", m.period_s)
-            if sum(x.measured for x in self._missions.values()) <= self.capacity():
+            if self._measured() <= self.capacity():
                 m.over = 0  # its overrun takes nothing the others need: it flies on, degraded
                 return Decision("ok", m.period_s)
             return Decision("failed", m.period_s,

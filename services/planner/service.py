@@ -107,8 +107,6 @@ class PlannerConfig:
     placement: PlacementSettings = field(default_factory=PlacementSettings)
 
 
-VEHICLE_TIMEOUT_S = Watchdogs.vehicle_timeout_s
-"""Wall seconds without telemetry before a flying mission is declared failed."""
 RELIABLE = zenoh.CongestionControl.BLOCK
 """Plans and statuses wait for room rather than being dropped under congestion (telemetry,
 fresh 20 times a second, keeps Zenoh's default DROP so a slow subscriber never stalls a flight)."""
@@ -399,12 +397,13 @@ class PlannerService:
             m = self.missions[mid]
             loads = dict(self.loads)
             loads[self.instance] = LoadView(self.load.admitted_cost(), self.load.capacity())
-            cost = self.load.cost_of(MissionRequest.model_validate_json(m.planned_json))
+            planned = MissionRequest.model_validate_json(m.planned_json)
+            cost = self.load.cost_of(planned)
             order = candidates(mid, self.live, loads, cost, self.placement)
         refusals: list[str] = []
         for pid in order:
             if pid == self.instance:
-                why = self._reserve(MissionRequest.model_validate_json(m.planned_json))
+                why = self._reserve(planned)
                 if why is None:
                     with self.lock:
                         m.assigned = self.instance
