@@ -62,8 +62,8 @@ DIRS: tuple[tuple[int, int], ...] = tuple(sorted(OFFSETS, key=lambda o: math.ata
 """The 16 lattice moves ordered by direction: track direction k is that of DIRS[k]."""
 NK = len(DIRS)
 THETA = np.array([math.atan2(dj, di) for di, dj in DIRS])
-BANK_FRACTION = 0.8
-"""The guidance plans its turns at this fraction of the bank limit (24° of 30°)."""
+BANK_FRACTION = 0.95
+"""The guidance plans its turns at this fraction of the bank limit (28.5° of 30°)."""
 MAX_CELLS = 24
 """Turn primitives end within this many lattice cells of their start."""
 EXCESS_CAP = 0.25
@@ -304,7 +304,8 @@ class HeadingField:
 
     def __init__(self, request: MissionRequest, weights: ObjectiveWeights, *,
                  spacing_m: float = 10.0, margin_m: float = 4.0, keep_route: bool = False,
-                 bank_fraction: float | None = None) -> None:
+                 bank_fraction: float | None = None,
+                 excess_smooth_nodes: int = EXCESS_SMOOTH_NODES) -> None:
         """``keep_route`` also keeps V(x, y, θ_u) itself (for :meth:`value_at`)."""
         self.request = request
         self.weights = weights
@@ -334,11 +335,11 @@ class HeadingField:
         """min_θ V(x, y, θ): the flyable cost-to-go from the best direction (rows y, columns x;
         rising into the zones like the heading-free field)."""
         excess = value - self.best[:, :, None]
-        if EXCESS_SMOOTH_NODES > 1:
-            excess = minimum_filter(excess, size=(EXCESS_SMOOTH_NODES, EXCESS_SMOOTH_NODES, 1),
+        if excess_smooth_nodes > 1:
+            excess = minimum_filter(excess, size=(excess_smooth_nodes, excess_smooth_nodes, 1),
                                     mode="nearest")
         self.excess = excess.astype(np.float32)
-        """H(x, y, θ_u) = V − min_θ V (≤ the cap), least over EXCESS_SMOOTH_NODES² nodes."""
+        """H(x, y, θ_u) = V − min_θ V (≤ the cap), least over ``excess_smooth_nodes``² nodes."""
 
     def next_state(self, state: int) -> int:
         """The next lattice state towards the target from ``state`` (−1: none)."""
@@ -491,7 +492,7 @@ def flyable_envelope(request: MissionRequest, *, n_weights: int = 21, spacing_m:
                      margin_m: float = 2.0, least_time: bool = True) -> Envelope:
     """The flyable trade-off from the start state (position and track): for each weight, the
     optimal lattice path's (flight, disconnection) time, and their lower convex hull. Turns at
-    the full bank limit (a physical limit, not the guidance's 80 %). With ``least_time`` the
+    the full bank limit (a physical limit, not the guidance's 95 %). With ``least_time`` the
     continuous least-time flight (:func:`least_time_flight`) joins the points: the lattice's
     shortest route is 0.07–3.3 % slower than the aircraft can fly (docs/formulation.md, planner
     §3)."""

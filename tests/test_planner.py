@@ -233,6 +233,39 @@ def test_a_plan_that_ends_with_no_way_out_of_a_zone_is_not_flown():
         assert zones_clear(np.array(fine), req, tol_m=0.0)
 
 
+def test_a_solved_plan_without_a_way_out_is_flown_one_period_then_along_the_plan_in_force():
+    """`skytether`: a solver answer whose horizon stays inside the area but ends heading at the
+    east edge too close to turn back has no way out. With a certified plan in force it is
+    flown for one replan period and then along that plan (the splice), and the whole of what
+    is flown passes the plan check; with no plan in force the same answer is a fallback."""
+    from planners.trajectory.base import HorizonSolution
+    from planners.trajectory.fallback import rollout
+    from planners.trajectory.planner import NO_WAY_OUT
+
+    wide = Bounds(x_min_m=0, x_max_m=1000, y_min_m=0, y_max_m=500)
+    req = small_request(start=(835.0, 250.0), heading=0.0, target=(200.0, 250.0), bounds=wide)
+    planner = MissionPlanner(req)
+    s0 = LateralState(req.start.x_m, req.start.y_m, 0.0)
+    first = planner.plan(s0, 0.0)
+    assert not first.stats.fallback
+    dt, n = planner.dt_s, planner.horizon.M
+    s1 = LateralState(*map(float, first.states[1]))
+    straight = np.zeros(n)
+    ahead = rollout(s1, straight, dt, req)
+    answer = HorizonSolution(states=ahead, roll_cmd=straight, dt_s=dt, status="Solve_Succeeded",
+                             success=True, iterations=3, solve_ms=1.0, objective=0.0)
+    assert planner._check(s1, straight, dt, 0.0, 0.0)[1] == NO_WAY_OUT  # inside, no way out
+    planner.horizon.solve = lambda *_a, **_k: answer  # type: ignore[method-assign]
+    out = planner.plan(s1, dt)
+    assert not out.stats.fallback and planner.spliced == 1
+    assert out.roll_cmd[0] == 0.0 and np.allclose(out.roll_cmd[1:n - 1], [
+        first.roll_cmd_rad(dt + k * dt) for k in range(1, n - 1)])
+    assert planner._check(s1, out.roll_cmd, dt, 0.0, 0.0)[1] is None
+    # no plan in force to fall back on: the same answer is not flown
+    planner.last = None
+    assert planner.plan(s1, dt).stats.fallback
+
+
 def test_a_start_heading_into_a_zone_it_cannot_avoid_is_refused_by_name():
     """22 m from a 15 m zone (r_uav 5 m), heading at it: every turn enters it within a second,
     so the planner refuses the mission naming ``start`` instead of flying into the zone."""

@@ -114,8 +114,11 @@ class GuidanceOptions:
     are not flyable."""
     heading_margin_m: float = 2.0
     """Flyable lattice: primitives keep r_area + r_uav + this (turn radii are built in)."""
-    bank_fraction: float = 0.8
+    bank_fraction: float = 0.95
     """The flyable lattice turns at this fraction of the bank limit (room for the NLP)."""
+    excess_smooth_nodes: int = 5
+    """The heading excess H the NLP prices is the least of H over this many lattice nodes
+    square around a node, per direction (1: none)."""
     flyable_from_turns: float = 3.0
     """Within this many air turn radii of the target V is the heading-free one ..."""
     flyable_blend_turns: float = 1.0

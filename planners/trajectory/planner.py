@@ -38,6 +38,9 @@ from schemas.messages import HorizonState, SolveStats
 from schemas.mission import MissionRequest, ObjectiveWeights
 from simulator.lateral import LateralState, start_state
 
+NO_WAY_OUT = "ends without a way out"
+"""The plan check's reason for a horizon whose end has no certified continuation."""
+
 if TYPE_CHECKING:
     from planners.heading_lattice import HeadingField
 
@@ -126,7 +129,7 @@ def flyable_field(request: MissionRequest, weights: ObjectiveWeights,
 
     g = options or GuidanceOptions()
     return HeadingField(request, weights, margin_m=g.heading_margin_m, keep_route=keep_route,
-                        bank_fraction=g.bank_fraction)
+                        bank_fraction=g.bank_fraction, excess_smooth_nodes=g.excess_smooth_nodes)
 
 
 class MissionPlanner:
@@ -176,6 +179,9 @@ class MissionPlanner:
         self.fallbacks_total = 0
         self.deadline_misses_total = 0
         self.solves = 0
+        self.spliced = 0
+        """Solved plans flown for one replan period, then along the plan in force
+        (``_splice``)."""
         self.skipped = 0
         """Replan instants whose solve was skipped (``on_plan``)."""
         self._skips = 0
@@ -261,6 +267,12 @@ class MissionPlanner:
             # near the target the way out is a capture, judged below
             flown, why = self._check(state, res.roll_cmd, res.dt_s, self.check.zone_margin_m,
                                      self.check.area_margin_m, way_out=not near)
+            if why == NO_WAY_OUT and self.area is not None:
+                spliced = self._splice(state, t_s, res.roll_cmd, flown)
+                if spliced is not None:
+                    self.spliced += 1
+                    self.last = self._solved(t_s, res, spliced[0], spliced[1])
+                    return self.last
             if why is not None and self.area is not None:
                 # a plan that may not be flown: once more from a guess along the flyable route
                 # (another local solution) before a fallback
@@ -289,9 +301,11 @@ class MissionPlanner:
         self.last = out
         return out
 
-    def _solved(self, t_s: float, res: HorizonSolution, flown: Array) -> PlanOutcome:
+    def _solved(self, t_s: float, res: HorizonSolution, flown: Array,
+                cmds: Array | None = None) -> PlanOutcome:
         return PlanOutcome(
-            t0_s=t_s, dt_s=res.dt_s, states=flown, roll_cmd=res.roll_cmd.copy(),
+            t0_s=t_s, dt_s=res.dt_s, states=flown,
+            roll_cmd=(res.roll_cmd if cmds is None else cmds).copy(),
             stats=SolveStats(status=res.status, solve_ms=res.solve_ms,
                              iterations=res.iterations, fallback=False,
                              fallbacks_total=self.fallbacks_total,
@@ -387,7 +401,7 @@ class MissionPlanner:
         if not self._inside(fine, area_margin_m):
             return flown, "leaves the area"
         if way_out and not self._way_out(fine, flown):
-            return flown, "ends without a way out"
+            return flown, NO_WAY_OUT
         return flown, None
 
     def _fallback(self, state: LateralState, x0: Array, t_s: float,
@@ -398,29 +412,14 @@ class MissionPlanner:
         status = f"{status}; {why}" if why not in status else status
         solve_ms = res.solve_ms if res is not None else 0.0
         iters = res.iterations if res is not None else 0
-        if prev is not None and prev.dt_s == self.dt_s:
-            # the previous commands on a grid starting now (what is checked is what is flown)
-            left = math.floor((prev.end_s - t_s) / self.dt_s + 1e-9)
-            if left > 0:
-                cmds = np.array([prev.roll_cmd_rad(t_s + j * self.dt_s)
-                                 for j in range(min(n, left))])
-                missing = n - cmds.size
-                if missing > 0:
-                    # beyond the previous horizon: along its certified continuation
-                    # (`skytether`) or the best escape from where it ends
-                    end = _lateral(rollout(state, cmds, self.dt_s, self.request)[-1])
-                    ext = (self._continuation(end, missing) if self.area is not None
-                           else None)
-                    if ext is None:
-                        _s, ext = safe_turn(end, self.request, missing, self.dt_s,
-                                            self._escape(end))
-                    cmds = np.concatenate([cmds, ext])
-                # flown from the measured state, the shifted commands must still clear every
-                # zone (the aircraft may have drifted, or the tail may be an earlier fallback's)
-                states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0)
-                if bad is None:
-                    kind = "shifted previous solution"
-                    return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, kind)
+        cmds = self._shifted(prev, state, t_s, n)
+        if cmds is not None:
+            # flown from the measured state, the shifted commands must still clear every
+            # zone (the aircraft may have drifted, or the tail may be an earlier fallback's)
+            states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0)
+            if bad is None:
+                kind = "shifted previous solution"
+                return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, kind)
         if self.area is not None:
             cont = self._continuation(state, n)
             if cont is not None:  # a certified continuation from here
@@ -430,6 +429,46 @@ class MissionPlanner:
                                             "certified continuation")
         states, cmds = safe_turn(state, self.request, n, self.dt_s, self._escape(state))
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
+
+    def _shifted(self, prev: PlanOutcome | None, start: LateralState, t_from: float, n: int
+                 ) -> Array | None:
+        """n commands on the node grid from mission time ``t_from``: the plan in force's, then
+        beyond its end its certified continuation (`skytether`) or the best escape from where
+        they end, flown from ``start``; None without a plan in force that lasts past
+        ``t_from``."""
+        if prev is None or prev.dt_s != self.dt_s:
+            return None
+        left = math.floor((prev.end_s - t_from) / self.dt_s + 1e-9)
+        if left <= 0:
+            return None
+        cmds = np.array([prev.roll_cmd_rad(t_from + j * self.dt_s) for j in range(min(n, left))])
+        missing = n - cmds.size
+        if missing > 0:
+            end = _lateral(rollout(start, cmds, self.dt_s, self.request)[-1])
+            ext = self._continuation(end, missing) if self.area is not None else None
+            if ext is None:
+                _s, ext = safe_turn(end, self.request, missing, self.dt_s, self._escape(end))
+            cmds = np.concatenate([cmds, ext])
+        return cmds
+
+    def _splice(self, state: LateralState, t_s: float, cmds: Array, flown: Array
+                ) -> tuple[Array, Array] | None:
+        """A solved horizon without a way out at its end (``NO_WAY_OUT``, often one that ends
+        in a corridor the route threads): flown for one replan period, then the plan in
+        force's remainder from where that leaves the aircraft. The spliced commands must pass
+        the whole plan check (way out included), so the plan in force stays certified while
+        the NLP keeps its own solution as the warm start; None when they do not. Returns the
+        node states and the commands."""
+        n = cmds.size
+        k = min(n - 1, max(1, math.ceil(self.request.planner.replan_period_s / self.dt_s
+                                        - 1e-9)))
+        tail = self._shifted(self.last, _lateral(flown[k]), t_s + k * self.dt_s, n - k)
+        if tail is None:
+            return None
+        spliced = np.concatenate([cmds[:k], tail])
+        states, bad = self._check(state, spliced, self.dt_s, self.check.zone_margin_m,
+                                  self.check.area_margin_m)
+        return None if bad is not None else (states, spliced)
 
     def _inside(self, fine: list[tuple[float, float]], margin_m: float) -> bool:
         """`skytether` preset: the rollout keeps ``margin_m`` inside the area until it arrives
