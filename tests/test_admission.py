@@ -225,24 +225,6 @@ def test_capacity_admits_by_cost_and_says_why_it_is_busy() -> None:
     assert a.admit(quote(a, "one-more")) is None  # type: ignore[arg-type]
 
 
-def test_probation_ends_once_the_planner_has_calibrated_a_mission() -> None:
-    """Before any mission has shown what replans cost here, a new one reserves its prior ×
-    headroom × probation; once one has calibrated (its first replans measured 0.8 × the
-    prior), the next identical mission reserves the scaled prior × headroom only."""
-    a = ledger()
-    first = quote(a, "m0")
-    assert a.admit(first) is None  # type: ignore[arg-type]
-    prior = (0.013 + 30 * 0.000017) * 1.3 * 1.5 / 0.25
-    assert first.reserved == pytest.approx(prior)  # type: ignore[attr-defined]
-    job = 0.8 * (0.013 + 30 * 0.000017)
-    for _ in range(8):
-        a.observe_replan("m0", job)
-    assert a.cost("m0").budget_job_s == pytest.approx(  # type: ignore[union-attr]
-        (0.013 + 30 * 0.000017) * 1.3)  # not below the prior
-    second = quote(a, "m1")
-    assert second.reserved == pytest.approx(job * 1.3 / 0.25)  # type: ignore[attr-defined]
-
-
 def test_the_capacity_follows_the_cpu_share_the_workers_get() -> None:
     """Replans of 20 ms of CPU that take 100 ms of wall time: the machine is busy with other
     work, and the planner admits that much less (not below a tenth)."""

@@ -77,10 +77,8 @@ class AdmissionSettings:
     """A mission's budget is its expected cost times this (a default flight's mean replan is
     1.1–1.3 times that of its first eight)."""
     probation: float = 1.5
-    """... and, until its own replans have set it, times this too while the planner has
-    calibrated no mission yet (a burst of new missions is admitted on a prior before the
-    machine has shown what missions cost); once one has, the prior is scaled by what the
-    calibrated missions measured against their predictions and this factor is not applied."""
+    """... and, until its own replans have set it, times this too (a burst of new missions
+    is admitted on a prior, before the machine has shown what they cost)."""
     calibrate_solves: int = 8
     """The budget is set from the mission's own first this-many replans."""
     overrun: float = 1.5
@@ -230,10 +228,8 @@ class AdmissionControl:
         job = self.predict_job_s(planned, nodes)
         period = planned.planner.replan_period_s
         s = self.settings
-        with self._lock:
-            probation = s.probation if self._ratio is None else 1.0
         return MissionCost(mission_id=planned.mission_id, predicted_job_s=job,
-                           budget_job_s=job * s.headroom * probation, period_s=period,
+                           budget_job_s=job * s.headroom * s.probation, period_s=period,
                            base_period_s=period, speed=self.fleet_speed())
 
     def admit(self, quote: MissionCost) -> str | None:
