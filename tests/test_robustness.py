@@ -5,7 +5,7 @@ Each case in tests/data/robustness/ is a MissionRequest that was flown badly by 
 planner ("before": its metrics then). Now it must be refused at admission naming ``start``
 (and then no staying-inside flight is known) or flown: arriving, out of every zone, never
 outside the area, without a loop beyond its reference route, and within 30 % of its reference
-objective."""
+objective (within 15 % for a case whose "before" records the objective gap it had)."""
 
 from __future__ import annotations
 
@@ -18,14 +18,21 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planners.guidance import GuidanceInfeasible
-from planners.robustness import GAP_ALL, judge, random_mission, reference, refusal_failures
+from planners.robustness import (
+    GAP_ALL,
+    GAP_GOAL,
+    judge,
+    random_mission,
+    reference,
+    refusal_failures,
+)
 from planners.trajectory import MissionPlanner, fly_offline
 from schemas.mission import MissionRequest
 
 CASES = sorted((Path(__file__).parent / "data" / "robustness").glob("*.json"))
 
 
-def fly_and_judge(req: MissionRequest) -> None:
+def fly_and_judge(req: MissionRequest, gap_bound: float = GAP_ALL) -> None:
     try:
         planner = MissionPlanner(req)
     except GuidanceInfeasible as exc:
@@ -40,7 +47,7 @@ def fly_and_judge(req: MissionRequest) -> None:
     ref = reference(req)
     j = judge(req, run.metrics, run.psi, run.t, ref)
     assert not j.failures, (j.failures, run.metrics)
-    assert j.gap <= GAP_ALL and j.turn_excess_rad <= 2 * math.pi
+    assert j.gap <= gap_bound and j.turn_excess_rad <= 2 * math.pi, (j.gap, j.turn_excess_rad)
 
 
 @pytest.mark.slow
@@ -49,8 +56,9 @@ def test_a_mission_flown_badly_before_is_now_flown_safely_or_refused(path: Path)
     case = json.loads(path.read_text())
     before = case["before"]
     assert (not before["reached"] or before["outside_area_s"] > 0
-            or before["flight_time_s"] > 90)  # the case did fail
-    fly_and_judge(MissionRequest.model_validate(case["request"]))
+            or before["flight_time_s"] > 90 or before.get("gap", 0.0) > GAP_GOAL)  # it failed
+    fly_and_judge(MissionRequest.model_validate(case["request"]),
+                  gap_bound=GAP_GOAL if "gap" in before else GAP_ALL)
 
 
 @pytest.mark.slow
