@@ -257,7 +257,7 @@ def test_a_solved_plan_without_a_way_out_is_flown_one_period_then_along_the_plan
     assert planner._check(s1, straight, dt, 0.0, 0.0)[1] == NO_WAY_OUT  # inside, no way out
     planner.horizon.solve = lambda *_a, **_k: answer  # type: ignore[method-assign]
     out = planner.plan(s1, dt)
-    assert not out.stats.fallback and planner.spliced == 1
+    assert not out.stats.fallback and out.spliced and planner.spliced == 1
     assert out.roll_cmd[0] == 0.0 and np.allclose(out.roll_cmd[1:n - 1], [
         first.roll_cmd_rad(dt + k * dt) for k in range(1, n - 1)])
     assert planner._check(s1, out.roll_cmd, dt, 0.0, 0.0)[1] is None

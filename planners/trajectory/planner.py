@@ -71,6 +71,8 @@ class PlanOutcome:
     stats: SolveStats
     beyond_cmd_rad: float
     horizon: list[HorizonState] = field(default_factory=list)
+    spliced: bool = False
+    """Flown one replan period, then along the previous plan (``MissionPlanner._splice``)."""
 
     def __post_init__(self) -> None:
         if not self.horizon:
@@ -199,13 +201,13 @@ class MissionPlanner:
 
     def on_plan(self, state: LateralState, t_s: float) -> bool:
         """Whether the solve due at ``t_s`` may be skipped (``ReplanOptions``): the plan in force
-        is a solved one (not a fallback), has ``min_horizon_s`` left, the aircraft is on it
-        within the tolerances, it is not near the target (captures are re-judged every replan),
-        and fewer than ``max_skips`` solves were skipped in a row. A skip is counted."""
+        is a solved one (not a fallback, not spliced), has ``min_horizon_s`` left, the aircraft
+        is on it within the tolerances, it is not near the target (captures are re-judged every
+        replan), and fewer than ``max_skips`` solves were skipped in a row. A skip is counted."""
         o = self.options.replan if isinstance(self.options, SkytetherOptions) else None
         last = self.last
         if (o is None or not o.skip_on_plan or last is None or last.stats.fallback
-                or self._skips >= o.max_skips or last.end_s - t_s < o.min_horizon_s
+                or last.spliced or self._skips >= o.max_skips or last.end_s - t_s < o.min_horizon_s
                 or (self.capture is not None and self.capture.near(state))):
             self._skips = 0
             return False
@@ -272,6 +274,7 @@ class MissionPlanner:
                 if spliced is not None:
                     self.spliced += 1
                     self.last = self._solved(t_s, res, spliced[0], spliced[1])
+                    self.last.spliced = True
                     return self.last
             if why is not None and self.area is not None:
                 # a plan that may not be flown: once more from a guess along the flyable route
