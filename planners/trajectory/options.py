@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
+
+if TYPE_CHECKING:
+    from planners.guidance import Guidance
+    from schemas.mission import MissionRequest, ObjectiveWeights
 
 
 def _positive(name: str, value: float) -> None:
@@ -248,6 +252,18 @@ def with_overrides(options: SkytetherOptions, settings: list[str]) -> SkytetherO
     return options
 
 
+def guidance_for(request: MissionRequest, weights: ObjectiveWeights,
+                 options: GuidanceOptions | None = None) -> Guidance:
+    """The global guidance (cost-to-go field and route) the ``skytether`` preset steers by, with
+    its wind-dependent clearance margin (here, without CasADi, so the console can recompute a
+    mission's route with the planner's own rule)."""
+    from planners.guidance import Guidance
+
+    g = options or GuidanceOptions()
+    return Guidance(request, weights, margin_m=g.margin_m + g.margin_per_wind_s
+                    * request.wind.speed_m_s)
+
+
 __all__ = ["CaptureOptions", "CheckOptions", "GuidanceOptions", "NlpOptions", "PaperOptions",
            "PresetOptions", "ReplanOptions", "RouteOptions", "SkytetherOptions",
-           "default_options", "with_overrides"]
+           "default_options", "guidance_for", "with_overrides"]

@@ -32,6 +32,7 @@ from planners.trajectory.options import (
     PaperOptions,
     SkytetherOptions,
     default_options,
+    guidance_for,
 )
 from planners.trajectory.route_guess import pursue
 from schemas.messages import HorizonState, SolveStats
@@ -106,15 +107,6 @@ def _state_array(s: LateralState) -> Array:
 
 def _lateral(row: Array) -> LateralState:
     return LateralState(float(row[0]), float(row[1]), float(row[2]), float(row[3]))
-
-
-def guidance_for(request: MissionRequest, weights: ObjectiveWeights,
-                 options: GuidanceOptions | None = None) -> Guidance:
-    """The global guidance (cost-to-go field and route) the ``skytether`` preset steers by, with
-    its wind-dependent clearance margin."""
-    g = options or GuidanceOptions()
-    return Guidance(request, weights, margin_m=g.margin_m + g.margin_per_wind_s
-                    * request.wind.speed_m_s)
 
 
 def flyable_field(request: MissionRequest, weights: ObjectiveWeights,
