@@ -136,10 +136,14 @@ def one_run(n: int, seconds: float, warmup: float, with_foxglove: bool) -> dict[
     from playwright.sync_api import sync_playwright
 
     tmp = Path(tempfile.mkdtemp(prefix="skytether-console-bench-"))
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    port, fox_port = free_port(), free_port()
+    ports: set[int] = set()
+    while len(ports) < 3:  # free_port() may hand out one number twice before anything binds
+        ports.add(free_port())
+    router_port, port, fox_port = sorted(ports)
+    endpoint = f"tcp/127.0.0.1:{router_port}"
     router = spawn("router", "router", ["router", "--listen", endpoint], tmp)
     procs = [router.pid]
+    sessions: list[Any] = []
     fox_counts: dict[str, int] = {}
     try:
         wait_for_port(int(endpoint.rsplit(":", 1)[1]))
@@ -149,6 +153,7 @@ def one_run(n: int, seconds: float, warmup: float, with_foxglove: bool) -> dict[
         procs.insert(0, console.pid)
         wait_for_port(port)
         session = open_client(endpoint)
+        sessions.append(session)
         fleet = Fleet(session, n)
         feeder = threading.Thread(target=fleet.run, daemon=True)
         with sync_playwright() as pw:
@@ -183,9 +188,10 @@ def one_run(n: int, seconds: float, warmup: float, with_foxglove: bool) -> dict[
         if fox_thread is not None:
             fox_thread.join(5)
         fleet.queryable.undeclare()
-        session.close()
         rss = peak_rss_mb(console.pid)
     finally:
+        for s in sessions:  # an open session keeps this process alive
+            s.close()
         stop_pids(procs)
     lat = [d[2] - fleet.sent[(d[0], d[1])] for d in drawn
            if (d[0], d[1]) in fleet.sent and t_start_ms <= fleet.sent[(d[0], d[1])] <= t_end_ms]

@@ -132,3 +132,92 @@ def test_committed_foxglove_layout_is_fresh() -> None:
     panels = {i["content"]["panelType"]: i["content"] for i in doc["content"]["items"]}
     assert set(panels) == {"Map", "Log"}
     assert panels["Log"]["config"]["topicToRender"] == "foxglove/log"
+
+
+class _Socket:
+    """Stands in for aiohttp's WebSocketResponse: records the frames a page would get."""
+
+    def __init__(self) -> None:
+        self.frames: list[bytes] = []
+        self.closed: int | None = None
+
+    async def send_frame(self, data: bytes, _opcode: Any) -> None:
+        self.frames.append(data)
+
+    async def close(self, code: int, message: bytes) -> None:
+        self.closed = code
+
+
+def _received(frames: list[bytes]) -> list[Any]:
+    out: list[Any] = []
+    for f in frames:
+        doc = json.loads(f)
+        out += doc if isinstance(doc, list) else [doc]
+    return out
+
+
+EVENT = st.builds(lambda t, extra: {"type": t, **extra}, st.sampled_from(["telemetry", "log"]),
+                  st.dictionaries(st.sampled_from(["x_m", "message", "xy"]), JSONISH,
+                                  max_size=3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(batches=st.lists(st.lists(EVENT, min_size=1, max_size=5), max_size=6))
+def test_a_page_gets_every_published_event_in_order(batches: list[list[Any]]) -> None:
+    from services.console.server import _Page
+
+    async def go() -> list[bytes]:
+        c = _console()
+        sock = _Socket()
+        page = _Page(sock)  # type: ignore[arg-type]
+        c.pages.add(page)
+        writer = asyncio.get_running_loop().create_task(page.writer())
+        for events in batches:
+            c.publish(events)
+            await asyncio.sleep(0)
+        await asyncio.sleep(0)
+        page.stop()
+        await writer
+        return sock.frames
+
+    frames = asyncio.run(go())
+    assert _received(frames) == [json.loads(json.dumps(e)) for b in batches for e in b]
+    assert len(frames) <= len(batches)  # what waits goes out together
+
+
+def test_an_event_json_cannot_encode_still_reaches_the_page() -> None:
+    from services.console.server import event_json
+
+    ev = {"type": "log", "message": "lone \ud800 surrogate", "xy": [[1.5, -2.25]]}
+    assert json.loads(event_json(ev)) == json.loads(json.dumps(ev))
+
+
+def test_a_page_that_falls_behind_is_disconnected_not_waited_for() -> None:
+    from services.console.server import SEND_QUEUE, _Page
+
+    async def go() -> tuple[_Socket, bool, int]:
+        c = _console()
+        sock = _Socket()
+        page = _Page(sock)  # type: ignore[arg-type]
+        c.pages.add(page)
+        for _ in range(SEND_QUEUE + 1):  # the writer never ran: nothing was sent
+            c.publish([{"type": "log", "message": "x"}])
+        await page.writer()
+        return sock, page in c.pages, c.counters["pages_dropped"]
+
+    sock, kept, dropped = asyncio.run(go())
+    assert sock.closed == 1013 and not sock.frames and not kept and dropped == 1
+
+
+def test_foxglove_gets_each_vehicles_newest_position_per_tick() -> None:
+    from services.console.foxglove_live import FoxgloveLive, _Mission
+
+    req = quick_mission("m1", "uav1")
+    assert req.map.origin is not None
+    live = FoxgloveLive("127.0.0.1", 0)
+    live.missions["m1"] = _Mission(req, req.map.origin, "uav1")  # type: ignore[arg-type]
+    live.on_events([{"type": "telemetry", "mission_id": "m1", "vehicle_id": "uav1",
+                     "x_m": float(i), "y_m": 0.0, "heading_deg": 0.0} for i in range(3)]
+                   + [{"type": "telemetry", "mission_id": "other", "vehicle_id": "uav9",
+                       "x_m": 0.0, "y_m": 0.0, "heading_deg": 0.0}])
+    assert live.fixes == {"uav1": ("m1", 2.0, 0.0, 0.0)}

@@ -1,8 +1,9 @@
 """The console's side of the bus: subscriptions that feed :class:`ConsoleState`, and the
 queries (submit, abort, mission record) it makes for the page — a bus client like any other.
 
-Samples wait in Zenoh FIFO channels and are taken off by the asyncio loop every ``POLL_S``;
-they are decoded there (bad ones dropped and counted, as every service does).
+Samples wait in Zenoh FIFO channels and are taken off by the asyncio loop every ``FLUSH_S``;
+they are decoded there (bad ones dropped and counted, as every service does), and the events of
+one flush go out together: one WebSocket frame per page per flush.
 """
 
 from __future__ import annotations
@@ -25,10 +26,10 @@ from services.console.state import ConsoleState, Event
 log = logging.getLogger("skytether.console")
 
 QUERY_TIMEOUT_S = 10.0
-POLL_S = 0.005
-"""The loop takes samples off the subscriptions' FIFOs this often: at most 5 ms added to a
-sample's way to the page, and no Python callback on Zenoh's threads (one hand-over per poll
-instead of one per sample)."""
+FLUSH_S = 0.02
+"""The loop takes samples off the subscriptions' FIFOs this often: at most 20 ms added to a
+sample's way to the page (about one animation frame), no Python callback on Zenoh's threads,
+and one frame per page for everything that arrived meanwhile."""
 FIFO_CAPACITY = 20_000
 """Samples a subscription holds for the loop (a full FIFO makes Zenoh wait, it does not drop)."""
 RECORD_TIMEOUT_S = 3.0
@@ -40,7 +41,7 @@ def guidance_route(request: MissionRequest) -> tuple[list[list[float]] | None, s
     the planner's own function (pure and deterministic, so it is the route the planner has)."""
     if request.planner.preset != "skytether":
         return None, f"the {request.planner.preset!r} preset flies without a guidance route"
-    from planners.trajectory.planner import guidance_for
+    from planners.trajectory.options import guidance_for
 
     try:
         g = guidance_for(request, resolve_weights(request))
@@ -74,7 +75,7 @@ class BusBridge:
         self.loop = loop
         self.publish = publish
         self._fifos: list[tuple[str, type[Any], Any]] = []
-        self._poller: asyncio.Task[None] | None = None
+        self._flusher: asyncio.Task[None] | None = None
         self._decls: list[Any] = []
         self._route_pool: Any = None
 
@@ -92,11 +93,11 @@ class BusBridge:
             self._fifos.append((kind, model, sub))
             self._decls.append(sub)
         self._decls.append(s.liveliness().declare_token(keys.alive("console", self.instance)))
-        self._poller = self.loop.create_task(self._poll())
+        self._flusher = self.loop.create_task(self._flush_every())
 
     def close(self) -> None:
-        if self._poller is not None:
-            self._poller.cancel()
+        if self._flusher is not None:
+            self._flusher.cancel()
         for d in self._decls:
             try:
                 d.undeclare()
@@ -108,10 +109,10 @@ class BusBridge:
             self._route_pool.shutdown(wait=False, cancel_futures=True)
 
     # ------------------------------------------------------------------ the loop
-    async def _poll(self) -> None:
+    async def _flush_every(self) -> None:
         while True:
             self.drain()
-            await asyncio.sleep(POLL_S)
+            await asyncio.sleep(FLUSH_S)
 
     def drain(self) -> int:
         """Take every waiting sample off the FIFOs, update the state, publish the events."""

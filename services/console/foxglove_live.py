@@ -5,14 +5,15 @@ Topics and messages are the recorder's (services/recorder/foxglove.py), so one l
 
 | topic | schema | what |
 |---|---|---|
-| ``foxglove/vehicles/{vid}/location`` | foxglove.LocationFix | every telemetry sample in WGS84 |
+| ``foxglove/vehicles/{vid}/location`` | foxglove.LocationFix | newest position per tick, WGS84 |
 | ``foxglove/missions/{id}/map`` | foxglove.GeoJSON | bounds, stations, coverage and zone discs |
 | ``foxglove/missions/{id}/plan_path`` | foxglove.GeoJSON | the newest plan's horizon |
 | ``foxglove/log`` | foxglove.Log | status transitions, warnings, bus errors |
 
-Work is done only for channels a Foxglove client subscribes to; positions and plans are
-converted in one vectorised ENU → WGS84 call per tick (``TICK_S``). The map and the newest plan
-of a mission are sent again to the subscribers of a topic when a client subscribes to it.
+Work is done only for channels a Foxglove client subscribes to; the positions and plans of a
+tick (``TICK_S``) are converted in one vectorised ENU → WGS84 call per map origin. The map and
+the newest plan of a mission are sent again to the subscribers of a topic when a client
+subscribes to it.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ from services.recorder import foxglove as fx
 log = logging.getLogger("skytether.console.foxglove")
 
 TICK_S = 0.1
-"""Positions and plans wait at most this long before they are sent to Foxglove."""
+"""Positions and plans wait at most this long before they are sent to Foxglove; a vehicle's
+newest position of each tick is sent (10 Hz; the Map panel needs no more, as in the recorder)."""
 SCHEMAS = {name: foxglove.Schema(name=name, encoding="jsonschema",
                                  data=json.dumps(schema).encode())
            for name, schema in fx.WELL_KNOWN.items()}
@@ -90,7 +92,8 @@ class FoxgloveLive:
     resend: set[str] = field(default_factory=set)
     lock: threading.Lock = field(default_factory=threading.Lock)
     missions: dict[str, _Mission] = field(default_factory=dict)
-    fixes: list[tuple[str, float, float, float]] = field(default_factory=list)
+    fixes: dict[str, tuple[str, float, float, float]] = field(default_factory=dict)
+    """Vehicle id → (mission id, x, y, heading) of its newest sample since the last tick."""
     plans: dict[str, list[list[float]]] = field(default_factory=dict)
     last_plan: dict[str, list[list[float]]] = field(default_factory=dict)
     sent: dict[str, int] = field(default_factory=lambda: {"fixes": 0, "maps": 0, "plans": 0,
@@ -152,7 +155,8 @@ class FoxgloveLive:
             kind = ev["type"]
             if kind == "telemetry":
                 if ev["mission_id"] in self.missions:
-                    self.fixes.append((ev["mission_id"], ev["x_m"], ev["y_m"], ev["heading_deg"]))
+                    self.fixes[ev["vehicle_id"]] = (ev["mission_id"], ev["x_m"], ev["y_m"],
+                                                    ev["heading_deg"])
             elif kind == "plan":
                 if ev["mission_id"] in self.missions:
                     self.plans[ev["mission_id"]] = ev["xy"]
@@ -164,42 +168,62 @@ class FoxgloveLive:
 
     # ------------------------------------------------------------------ the tick
     def flush(self) -> None:
-        """Send what arrived since the last tick (one ENU → WGS84 call for all of it)."""
+        """Send what arrived since the last tick: each vehicle's newest position and each
+        mission's newest plan, all converted to WGS84 in one vectorised call per map origin."""
         with self.lock:
             again, self.resend = self.resend, set()
-        fixes = [f for f in self.fixes if f[0] in self.missions]
         plans = {m: xy for m, xy in self.plans.items() if m in self.missions}
-        self.fixes, self.plans = [], {}
+        fixes, self.fixes, self.plans = list(self.fixes.values()), {}, {}
         self.last_plan.update(plans)
         for topic in again:
             if topic in self.latched:
                 self._send(topic, "foxglove.GeoJSON", self.latched[topic])
-        for mid, xy in self.last_plan.items():
-            topic = plan_topic(mid)
-            if xy and (mid in plans or topic in again) and self.channels[topic].has_sinks():
-                doc = fx.path_geojson([(p[0], p[1]) for p in xy], self.missions[mid].origin,
-                                      {"kind": "plan_horizon", "mission_id": mid,
-                                       "style": {"color": "#1f77b4"}})
-                self._send(topic, "foxglove.GeoJSON", fx.geojson_message(doc))
-                self.sent["plans"] += 1
-        fixes = [f for f in fixes
-                 if self.channels[location_topic(self.missions[f[0]].vehicle_id)].has_sinks()]
-        if not fixes:
+        due = [(mid, xy) for mid, xy in self.last_plan.items()
+               if xy and (mid in plans or plan_topic(mid) in again)
+               and self.channels[plan_topic(mid)].has_sinks()]
+        fixes = [f for f in fixes if f[0] in self.missions and self.channels[
+            location_topic(self.missions[f[0]].vehicle_id)].has_sinks()]
+        if not fixes and not due:
             return
-        # one vectorised conversion per origin (missions on one map share it)
-        by_origin: dict[tuple[float, float, float], list[tuple[str, float, float, float]]] = {}
+        # per origin (missions on one map share it): the fixes' points, then each plan's
+        by_origin: dict[tuple[float, float, float], _Batch] = {}
         for f in fixes:
             o = self.missions[f[0]].origin
-            by_origin.setdefault((o.lat_deg, o.lon_deg, o.alt_m), []).append(f)
+            b = by_origin.setdefault((o.lat_deg, o.lon_deg, o.alt_m), _Batch())
+            b.fixes.append(f)
+            b.x.append(f[1])
+            b.y.append(f[2])
+        for mid, xy in due:
+            o = self.missions[mid].origin
+            b = by_origin.setdefault((o.lat_deg, o.lon_deg, o.alt_m), _Batch())
+            b.plans.append((mid, len(xy)))
+            b.x.extend(p[0] for p in xy)
+            b.y.extend(p[1] for p in xy)
         now = time.time_ns()
-        for (lat0, lon0, alt0), items in by_origin.items():
-            X = np.array([f[1] for f in items])
-            Y = np.array([f[2] for f in items])
+        for (lat0, lon0, alt0), b in by_origin.items():
+            X, Y = np.array(b.x, float), np.array(b.y, float)
             origin = GeodeticOrigin(lat_deg=lat0, lon_deg=lon0, alt_m=alt0)
             lat, lon, alt = fx.enu_to_wgs84_many(X, Y, np.zeros_like(X), origin)
-            for i, (mid, _, _, heading) in enumerate(items):
+            for i, (mid, _, _, heading) in enumerate(b.fixes):
                 vid = self.missions[mid].vehicle_id
                 self._send(location_topic(vid), "foxglove.LocationFix",
                            fx.location_fix(now, vid, float(lat[i]), float(lon[i]),
                                            float(alt[i]), heading))
                 self.sent["fixes"] += 1
+            i = len(b.fixes)
+            for mid, n in b.plans:
+                doc = fx.wgs84_path_geojson(lat[i:i + n], lon[i:i + n], {
+                    "kind": "plan_horizon", "mission_id": mid, "style": {"color": "#1f77b4"}})
+                i += n
+                self._send(plan_topic(mid), "foxglove.GeoJSON", fx.geojson_message(doc))
+                self.sent["plans"] += 1
+
+
+@dataclass
+class _Batch:
+    """The points of one map origin converted in one tick: fixes first, then plans."""
+
+    fixes: list[tuple[str, float, float, float]] = field(default_factory=list)
+    plans: list[tuple[str, int]] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)

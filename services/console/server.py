@@ -24,6 +24,7 @@ from typing import Literal
 import zenoh
 from aiohttp import WSMsgType, web
 from pydantic import ValidationError
+from pydantic_core import PydanticSerializationError, to_json
 
 from planners.mission_items import ExportError
 from schemas import (
@@ -52,7 +53,8 @@ frame closes that page's connection (aiohttp's message-too-big close; the page r
 UPLOAD_DRAIN_LIMIT = 64 * MAX_PAYLOAD_BYTES
 """An oversized upload is read (and dropped) up to this size so the browser sees the answer."""
 SEND_QUEUE = 5000
-"""Events waiting for one page; past this the page is too slow and is disconnected."""
+"""Events waiting for one page (while a frame to it is being sent); past this the page is too
+slow and is disconnected."""
 CONTENT_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
                  ".svg": "image/svg+xml", ".json": "application/json"}
 
@@ -92,39 +94,61 @@ def parse_listen(text: str, default_port: int) -> tuple[str, int]:
     return host.strip("[]"), p
 
 
+def event_json(ev: Event) -> bytes:
+    """One event as compact JSON (pydantic-core's encoder: a fraction of ``json.dumps``' cost;
+    a string it cannot encode, such as a lone surrogate, falls back to ``json.dumps``)."""
+    try:
+        return to_json(ev)
+    except PydanticSerializationError:
+        return json.dumps(ev, separators=(",", ":")).encode()
+
+
 class _Page:
-    """One connected page: its socket and its send queue."""
+    """One connected page: its socket and the encoded events waiting for it.
+
+    Events wait as runs of comma-joined JSON (one run per publish); the writer sends all that
+    waits as one frame (a JSON array when more than one event)."""
 
     def __init__(self, ws: web.WebSocketResponse) -> None:
         self.ws = ws
-        self.queue: asyncio.Queue[str | None] = asyncio.Queue()
+        self.runs: list[bytes] = []
+        self.waiting = 0
+        """Events in ``runs``."""
+        self.wake = asyncio.Event()
         self.dropped = False
+        self.stopping = False
 
-    def push(self, text: str) -> None:
-        if self.dropped:
+    def push(self, run: bytes, events: int = 1) -> None:
+        if self.dropped or self.stopping:
             return
-        if self.queue.qsize() >= SEND_QUEUE:
+        if self.waiting + events > SEND_QUEUE:
             self.dropped = True
-            self.queue.put_nowait(None)
-            return
-        self.queue.put_nowait(text)
+            self.runs, self.waiting = [], 0
+        else:
+            self.runs.append(run)
+            self.waiting += events
+        self.wake.set()
+
+    def stop(self) -> None:
+        self.stopping = True
+        self.wake.set()
 
     async def writer(self) -> None:
         while True:
-            item = await self.queue.get()
-            if item is None:
+            await self.wake.wait()
+            self.wake.clear()
+            if self.dropped:
                 await self.ws.close(code=1013, message=b"too slow: reconnect for a snapshot")
                 return
-            batch = [item]
-            while not self.queue.empty() and len(batch) < 500:
-                nxt = self.queue.get_nowait()
-                if nxt is None:
-                    self.queue.put_nowait(None)
-                    break
-                batch.append(nxt)
-            text = batch[0] if len(batch) == 1 else "[" + ",".join(batch) + "]"
+            if self.stopping:
+                return
+            if not self.runs:
+                continue
+            runs, n = self.runs, self.waiting
+            self.runs, self.waiting = [], 0
+            data = runs[0] if n == 1 else b"[" + b",".join(runs) + b"]"
             try:
-                await self.ws.send_str(text)
+                await self.ws.send_frame(data, WSMsgType.TEXT)
             except (ConnectionError, RuntimeError):
                 return
 
@@ -152,12 +176,11 @@ class Console:
                     if tr is not None and tr.request is not None:
                         self.foxglove.learn(tr.request)
             self.foxglove.on_events(events)
-        if not self.pages:
+        if not self.pages or not events:
             return
-        texts = [json.dumps(ev, separators=(",", ":")) for ev in events]
+        run = b",".join([event_json(ev) for ev in events])
         for page in list(self.pages):
-            for t in texts:
-                page.push(t)
+            page.push(run, len(events))
             if page.dropped:
                 self.counters["pages_dropped"] += 1
                 self.pages.discard(page)
@@ -271,8 +294,8 @@ class Console:
                                    heartbeat=20.0, decode_text=False)
         await ws.prepare(req)
         page = _Page(ws)
-        page.push(json.dumps(self._hello()))
-        page.push(json.dumps(self.state.snapshot(), separators=(",", ":")))
+        page.push(event_json(self._hello()))
+        page.push(event_json(self.state.snapshot()))
         self.pages.add(page)
         writer = asyncio.get_running_loop().create_task(page.writer())
         try:
@@ -280,12 +303,12 @@ class Console:
                 if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
                     data = msg.data if isinstance(msg.data, bytes) else msg.data.encode()
                     reply = await self.command(data)
-                    page.push(reply.model_dump_json())
+                    page.push(reply.model_dump_json().encode())
                 elif msg.type == WSMsgType.ERROR:
                     log.info("page connection error: %s", ws.exception())
         finally:
             self.pages.discard(page)
-            page.queue.put_nowait(None)
+            page.stop()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await asyncio.wait_for(writer, 2.0)
         return ws

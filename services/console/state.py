@@ -13,6 +13,8 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from schemas import TERMINAL_STATES, ErrorReply, MissionRequest, MissionStatus, Plan, Telemetry
 
 Event = dict[str, Any]
@@ -142,12 +144,13 @@ def telemetry_event(tel: Telemetry) -> Event:
 
 
 def plan_event(plan: Plan) -> Event:
+    """The horizon (or the waypoints when it has none) as [x, y] rows rounded to 1 cm in one
+    array operation (a per-coordinate ``round`` cost as much as validating the plan)."""
     pts = [(h.x_m, h.y_m) for h in plan.horizon] or [(w.x_m, w.y_m) for w in plan.waypoints]
-    d = PLAN_DECIMALS
+    xy = np.round(np.array(pts, dtype=float).reshape(-1, 2), PLAN_DECIMALS).tolist()
     return {"type": "plan", "mission_id": plan.mission_id, "sequence": plan.sequence,
             "planner_id": plan.planner_id, "valid_from_s": plan.valid_from_s,
-            "fallback": plan.solve.fallback,
-            "xy": [[round(x, d), round(y, d)] for x, y in pts]}
+            "fallback": plan.solve.fallback, "xy": xy}
 
 
 def log_event(level: str, message: str, mission_id: str | None = None) -> Event:

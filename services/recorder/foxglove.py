@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pymap3d
+from pydantic_core import to_json
 
 from planners.geo import map_to_geojson
 from schemas import GeodeticOrigin, MissionMap
@@ -126,8 +127,9 @@ def log(t_ns: int, level: str, message: str, name: str) -> bytes:
 
 
 def geojson_message(doc: dict[str, Any]) -> bytes:
-    """A ``foxglove.GeoJSON`` wrapping one FeatureCollection."""
-    return json.dumps({"geojson": json.dumps(doc, separators=(",", ":"))}).encode()
+    """A ``foxglove.GeoJSON`` wrapping one FeatureCollection (pydantic-core's JSON encoder:
+    a plan's path costs a sixth of ``json.dumps``)."""
+    return to_json({"geojson": to_json(doc).decode()})
 
 
 def _ring(coords: np.ndarray, lat: np.ndarray, lon: np.ndarray) -> list[list[float]]:
@@ -181,8 +183,13 @@ def path_geojson(
     xs = np.array([p[0] for p in points], float)
     ys = np.array([p[1] for p in points], float)
     lat, lon, _ = enu_to_wgs84_many(xs, ys, np.zeros_like(xs), origin)
-    d = DISPLAY_DECIMALS
-    coords = [[round(float(lo), d), round(float(la), d)] for la, lo in zip(lat, lon, strict=True)]
+    return wgs84_path_geojson(lat, lon, properties)
+
+
+def wgs84_path_geojson(lat: np.ndarray, lon: np.ndarray, properties: dict[str, Any]
+                       ) -> dict[str, Any]:
+    """:func:`path_geojson` of points already in WGS84 (degrees rounded in one array call)."""
+    coords = np.round(np.column_stack((lon, lat)), DISPLAY_DECIMALS).tolist()
     geometry: dict[str, Any] = (
         {"type": "LineString", "coordinates": coords} if len(coords) >= 2
         else {"type": "Point", "coordinates": coords[0]}
