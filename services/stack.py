@@ -206,13 +206,15 @@ def up(
 
 def _console_addresses(listen: str) -> dict[str, str]:
     """The console's page and Foxglove addresses: the given port (a free one when it is taken
-    or 0), the Foxglove server on 8765 (or a free port)."""
+    or 0), the Foxglove server on 8765 (or a free port; always a free one when the page's port
+    is 0, as tests ask, so that stacks started side by side never race for 8765)."""
     host, _, port_text = listen.rpartition(":")
     host = host or "127.0.0.1"
     port = int(port_text or 8080)
-    if port == 0 or not port_is_free(port):
+    any_port = port == 0
+    if any_port or not port_is_free(port):
         port = free_port()
-    fox = 8765 if port_is_free(8765) else free_port()
+    fox = 8765 if not any_port and port_is_free(8765) else free_port()
     return {
         "console_listen": f"{host}:{port}",
         "foxglove_listen": f"{host}:{fox}",
