@@ -74,6 +74,9 @@ class PlanOutcome:
     horizon: list[HorizonState] = field(default_factory=list)
     spliced: bool = False
     """Flown one replan period, then along the previous plan (``MissionPlanner._splice``)."""
+    tail_cmd: Array | None = None
+    """`skytether`: the certified continuation beyond the horizon's end (node grid) that made
+    its way out, kept so that a shifted plan can still show one (``MissionPlanner._check``)."""
 
     def __post_init__(self) -> None:
         if not self.horizon:
@@ -176,6 +179,8 @@ class MissionPlanner:
         self.spliced = 0
         """Solved plans flown for one replan period, then along the plan in force
         (``_splice``)."""
+        self._tail: Array | None = None
+        """The continuation that made the last passing check's way out (``_way_out``)."""
         self.skipped = 0
         """Replan instants whose solve was skipped (``on_plan``)."""
         self._skips = 0
@@ -261,12 +266,14 @@ class MissionPlanner:
             # near the target the way out is a capture, judged below
             flown, why = self._check(state, res.roll_cmd, res.dt_s, self.check.zone_margin_m,
                                      self.check.area_margin_m, way_out=not near)
+            tail = self._tail
             if why == NO_WAY_OUT and self.area is not None:
                 spliced = self._splice(state, t_s, res.roll_cmd, flown)
                 if spliced is not None:
                     self.spliced += 1
                     self.last = self._solved(t_s, res, spliced[0], spliced[1])
                     self.last.spliced = True
+                    self.last.tail_cmd = spliced[2]
                     return self.last
             if why is not None and self.area is not None:
                 # a plan that may not be flown: once more from a guess along the flyable route
@@ -278,7 +285,7 @@ class MissionPlanner:
                                                self.check.area_margin_m, way_out=not near)
                     retry.solve_ms += res.solve_ms
                     if why2 is None:
-                        res, flown, why = retry, flown2, None
+                        res, flown, why, tail = retry, flown2, None, self._tail
         if near:
             out = self._capture_plan(state, t_s, res, why)
             if out is not None:
@@ -287,8 +294,10 @@ class MissionPlanner:
             if res is not None and why is None:  # no capture from here: the far-field rule
                 flown, why = self._check(state, res.roll_cmd, res.dt_s,
                                          self.check.zone_margin_m, self.check.area_margin_m)
+                tail = self._tail
         if res is not None and why is None:
             out = self._solved(t_s, res, flown)
+            out.tail_cmd = tail
         else:
             self.fallbacks_total += 1
             out = self._fallback(state, x0, t_s, res, why or "rejected")
@@ -380,7 +389,8 @@ class MissionPlanner:
         return out
 
     def _check(self, state: LateralState, cmds: Array, dt: float, zone_margin_m: float,
-               area_margin_m: float, way_out: bool = True) -> tuple[Array, str | None]:
+               area_margin_m: float, way_out: bool = True, known: Array | None = None,
+               reserve: int = 1) -> tuple[Array, str | None]:
         """The node states of ``cmds`` flown from ``state`` (the simulator's RK4, 0.05 s
         sub-steps) and why they may not be flown (None: they may).
 
@@ -389,13 +399,14 @@ class MissionPlanner:
         planners/escape.py), unless it arrives on the way; not the zones for `skytether`, whose
         horizons often end in corridors between zones that no constant turn clears (the
         guidance route does: with that test the sweep had 415 fallbacks against 16)."""
+        self._tail = None
         fine: list[tuple[float, float]] = []
         flown = rollout(state, cmds, dt, self.request, fine)
         if not zones_clear(np.array(fine), self.request, tol_m=-zone_margin_m):
             return flown, "enters a no-fly zone"
         if not self._inside(fine, area_margin_m):
             return flown, "leaves the area"
-        if way_out and not self._way_out(fine, flown):
+        if way_out and not self._way_out(fine, flown, known, reserve):
             return flown, NO_WAY_OUT
         return flown, None
 
@@ -407,63 +418,77 @@ class MissionPlanner:
         status = f"{status}; {why}" if why not in status else status
         solve_ms = res.solve_ms if res is not None else 0.0
         iters = res.iterations if res is not None else 0
-        cmds = self._shifted(prev, state, t_s, n)
-        if cmds is not None:
+        shifted = self._shifted(prev, state, t_s, n)
+        if shifted is not None:
             # flown from the measured state, the shifted commands must still clear every
             # zone (the aircraft may have drifted, or the tail may be an earlier fallback's)
-            states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0)
+            cmds, known = shifted
+            states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0, known=known)
             if bad is None:
                 kind = "shifted previous solution"
                 return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, kind)
         if self.area is not None:
             cont = self._continuation(state, n)
             if cont is not None:  # a certified continuation from here
-                states, bad = self._check(state, cont, self.dt_s, 0.0, 0.0)
+                states, bad = self._check(state, cont[:n], self.dt_s, 0.0, 0.0, known=cont[n:])
                 if bad is None:
-                    return self._fb_outcome(t_s, states, cont, status, solve_ms, iters,
+                    return self._fb_outcome(t_s, states, cont[:n], status, solve_ms, iters,
                                             "certified continuation")
         states, cmds = safe_turn(state, self.request, n, self.dt_s, self._escape(state))
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
 
     def _shifted(self, prev: PlanOutcome | None, start: LateralState, t_from: float, n: int
-                 ) -> Array | None:
+                 ) -> tuple[Array, Array | None] | None:
         """n commands on the node grid from mission time ``t_from``: the plan in force's, then
-        beyond its end its certified continuation (`skytether`) or the best escape from where
-        they end, flown from ``start``; None without a plan in force that lasts past
+        its certified continuation (``PlanOutcome.tail_cmd``), or beyond both a certified
+        continuation or the best escape from where they end, flown from ``start``; with the
+        rest of the kept continuation beyond the n (the ``known`` way out of ``_check``, None
+        when nothing is left of it). None without a plan in force that lasts past
         ``t_from``."""
         if prev is None or prev.dt_s != self.dt_s:
             return None
-        left = math.floor((prev.end_s - t_from) / self.dt_s + 1e-9)
-        if left <= 0:
+        j = round((t_from - prev.t0_s) / self.dt_s)
+        if j < 0 or j >= prev.roll_cmd.size:
             return None
-        cmds = np.array([prev.roll_cmd_rad(t_from + j * self.dt_s) for j in range(min(n, left))])
+        seq = prev.roll_cmd[j:]
+        if prev.tail_cmd is not None:
+            seq = np.concatenate([seq, prev.tail_cmd])
+        cmds, rest = seq[:n], seq[n:]
         missing = n - cmds.size
         if missing > 0:
             end = _lateral(rollout(start, cmds, self.dt_s, self.request)[-1])
-            ext = self._continuation(end, missing) if self.area is not None else None
-            if ext is None:
+            cont = self._continuation(end, missing) if self.area is not None else None
+            if cont is None:
                 _s, ext = safe_turn(end, self.request, missing, self.dt_s, self._escape(end))
+            else:
+                ext, rest = cont[:missing], cont[missing:]
             cmds = np.concatenate([cmds, ext])
-        return cmds
+        return cmds, (rest if rest.size else None)
 
     def _splice(self, state: LateralState, t_s: float, cmds: Array, flown: Array
-                ) -> tuple[Array, Array] | None:
+                ) -> tuple[Array, Array, Array | None] | None:
         """A solved horizon without a way out at its end (``NO_WAY_OUT``, often one that ends
         in a corridor the route threads): flown for one replan period, then the plan in
         force's remainder from where that leaves the aircraft. The spliced commands must pass
-        the whole plan check (way out included), so the plan in force stays certified while
-        the NLP keeps its own solution as the warm start; None when they do not. Returns the
-        node states and the commands."""
+        the whole plan check (way out included, at least half a horizon of a kept
+        continuation), so the plan in force stays certified while the NLP keeps its own
+        solution as the warm start; None when they do not. Returns the node states, the
+        commands and the continuation that made the way out."""
         n = cmds.size
         k = min(n - 1, max(1, math.ceil(self.request.planner.replan_period_s / self.dt_s
                                         - 1e-9)))
-        tail = self._shifted(self.last, _lateral(flown[k]), t_s + k * self.dt_s, n - k)
-        if tail is None:
+        shifted = self._shifted(self.last, _lateral(flown[k]), t_s + k * self.dt_s, n - k)
+        if shifted is None:
             return None
+        tail, known = shifted
         spliced = np.concatenate([cmds[:k], tail])
+        # a splice must leave half a horizon of kept continuation: when the next one fails,
+        # the fallback (the spliced plan shifted, accepting any of it that is left) still has
+        # a way out, and flies it for up to that long
         states, bad = self._check(state, spliced, self.dt_s, self.check.zone_margin_m,
-                                  self.check.area_margin_m)
-        return None if bad is not None else (states, spliced)
+                                  self.check.area_margin_m, known=known,
+                                  reserve=self.horizon.M // 2)
+        return None if bad is not None else (states, spliced, self._tail)
 
     def _inside(self, fine: list[tuple[float, float]], margin_m: float) -> bool:
         """`skytether` preset: the rollout keeps ``margin_m`` inside the area until it arrives
@@ -478,26 +503,42 @@ class MissionPlanner:
             pts = pts[: hit[0] + 1]
         return inside_area(pts, self.request, margin_m)
 
-    def _way_out(self, fine: list[tuple[float, float]], states: Array) -> bool:
+    def _way_out(self, fine: list[tuple[float, float]], states: Array,
+                 known: Array | None = None, reserve: int = 1) -> bool:
         """The horizon ends with a way out (or the aircraft arrives on the way): of every zone
         for `paper` (some constant turn keeps out), a certified continuation for `skytether`
-        (``_continuation``)."""
+        (``_continuation``), or failing one, ``known``: what is left of the continuation a
+        previous check certified, if at least ``reserve`` commands of it are left and it still
+        keeps out of the zones and inside the area (a shifted plan's end moves along that
+        continuation, and a fresh test from there can fail where the kept one still holds).
+        The continuation is kept in ``_tail``."""
         if self._arrives(fine):
             return True
         end = _lateral(states[-1])
         if self.fence is not None:
             return self.fence.has_way_out(end)
-        return self.area is None or self._continuation(end, self.horizon.M) is not None
+        if self.area is None:
+            return True
+        cont = self._continuation(end, self.horizon.M)
+        if cont is None and known is not None and known.size >= max(1, reserve):
+            # the rest of a continuation certified earlier, if it is still clear from here
+            fine_k: list[tuple[float, float]] = []
+            rollout(end, known, self.dt_s, self.request, fine_k)
+            pts = np.array(fine_k)
+            if zones_clear(pts, self.request, tol_m=0.0) and inside_area(pts, self.request):
+                cont = known
+        self._tail = cont
+        return cont is not None
 
     def _continuation(self, end: LateralState, n: int) -> Array | None:
-        """`skytether`: n commands on the node grid that keep a horizon ending at ``end`` safe
-        beyond it, None if none is known: the area's way out, if it also keeps out of the zones
-        over its turn and 4 s of wings level (planners/escape.py, ``AreaEscape.certified``),
-        else the pursuit of the flyable lattice's route from ``end`` if its rollout keeps out of
-        the zones and inside the area for ``CONTINUATION_S`` (the route threads the corridors
-        between zones that no constant turn clears)."""
+        """`skytether`: at least n (and a horizon's) commands on the node grid that keep a
+        horizon ending at ``end`` safe beyond it, None if none is known: the area's way out, if
+        it also keeps out of the zones over its turn and 4 s of wings level (planners/escape.py,
+        ``AreaEscape.certified``), else the pursuit of the flyable lattice's route from ``end``
+        if its rollout keeps out of the zones and inside the area for ``CONTINUATION_S`` (the
+        route threads the corridors between zones that no constant turn clears)."""
         assert self.area is not None
-        cmds = self.area.certified(end, self.dt_s, n)
+        cmds = self.area.certified(end, self.dt_s, max(n, self.horizon.M))
         if cmds is not None or self.field is None:
             return cmds
         wx, wy = self.request.wind.components_m_s
@@ -514,7 +555,7 @@ class MissionPlanner:
             rollout(end, cmds, self.dt_s, self.request, fine)
             pts = np.array(fine)
             if zones_clear(pts, self.request, tol_m=0.0) and inside_area(pts, self.request):
-                return cmds[:n]
+                return cmds
         return None
 
     def _escape(self, state: LateralState) -> float | None:
@@ -525,6 +566,8 @@ class MissionPlanner:
 
     def _fb_outcome(self, t0: float, states: Array, cmds: Array, status: str, solve_ms: float,
                     iters: int, kind: str) -> PlanOutcome:
+        """A fallback's outcome; the continuation of the check it passed is kept (none for the
+        safe turn)."""
         return PlanOutcome(
             t0_s=t0, dt_s=self.dt_s, states=states, roll_cmd=cmds,
             stats=SolveStats(status=f"{status}; fallback: {kind}", solve_ms=solve_ms,
@@ -532,5 +575,6 @@ class MissionPlanner:
                              fallbacks_total=self.fallbacks_total,
                              deadline_misses_total=self.deadline_misses_total, objective=None),
             beyond_cmd_rad=self._beyond(states),
+            tail_cmd=None if kind == "safe turn" else self._tail,
         )
 
