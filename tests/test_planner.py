@@ -266,6 +266,27 @@ def test_a_solved_plan_without_a_way_out_is_flown_one_period_then_along_the_plan
     assert planner.plan(s1, dt).stats.fallback
 
 
+def test_a_shifted_plan_carries_the_continuation_that_made_its_way_out():
+    """`skytether`: a passing plan keeps the certified continuation beyond its end; shifted by
+    a period it is the plan's remaining commands, then that continuation, and the rest of the
+    continuation is what the shifted plan may show as its way out."""
+    wide = Bounds(x_min_m=0, x_max_m=1000, y_min_m=0, y_max_m=500)
+    req = small_request(start=(300.0, 250.0), heading=0.0, target=(900.0, 250.0), bounds=wide)
+    planner = MissionPlanner(req)
+    first = planner.plan(LateralState(req.start.x_m, req.start.y_m, 0.0), 0.0)
+    n, dt = planner.horizon.M, planner.dt_s
+    assert not first.stats.fallback and first.tail_cmd is not None and first.tail_cmd.size >= n
+    shifted = planner._shifted(first, LateralState(*map(float, first.states[1])), dt, n)
+    assert shifted is not None
+    cmds, known = shifted
+    assert np.array_equal(cmds[: n - 1], first.roll_cmd[1:])
+    assert cmds[n - 1] == first.tail_cmd[0]
+    assert known is not None and np.array_equal(known, first.tail_cmd[1:])
+    # flown from where the aircraft is, the shifted plan passes the check it would be flown by
+    assert planner._check(LateralState(*map(float, first.states[1])), cmds, dt, 0.0, 0.0,
+                          known=known)[1] is None
+
+
 def test_a_start_heading_into_a_zone_it_cannot_avoid_is_refused_by_name():
     """22 m from a 15 m zone (r_uav 5 m), heading at it: every turn enters it within a second,
     so the planner refuses the mission naming ``start`` instead of flying into the zone."""
