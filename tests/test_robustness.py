@@ -27,6 +27,7 @@ from planners.robustness import (
     refusal_failures,
 )
 from planners.trajectory import MissionPlanner, fly_offline
+from planners.trajectory.options import offline_options
 from schemas.mission import MissionRequest
 
 CASES = sorted((Path(__file__).parent / "data" / "robustness").glob("*.json"))
@@ -59,6 +60,21 @@ def test_a_mission_flown_badly_before_is_now_flown_safely_or_refused(path: Path)
             or before["flight_time_s"] > 90 or before.get("gap", 0.0) > GAP_GOAL)  # it failed
     fly_and_judge(MissionRequest.model_validate(case["request"]),
                   gap_bound=GAP_GOAL if "gap" in before else GAP_ALL)
+
+
+def test_a_chain_of_splices_near_the_edge_leaves_the_fallback_a_way_out() -> None:
+    """Held-out seed 1000463: heading at the near edge, the NLP's horizons found no way out at
+    their ends for 3 s and were spliced onto the plan in force 13 times in a row; the fallback
+    then had no way out 9 m from the edge and the safe turn left the area for 8 s. Now every
+    replan of the first 12 s keeps a certified way out: no safe turn, nothing outside."""
+    case = json.loads((Path(__file__).parent / "data" / "splice_chain_near_the_edge.json")
+                      .read_text())
+    assert case["before"]["outside_area_s"] > 0
+    req = MissionRequest.model_validate(case["request"])
+    req.planner.time_limit_s = 12.0
+    run = fly_offline(req, planner=MissionPlanner(req, offline_options("skytether")))
+    assert run.metrics.outside_area_s == 0.0 and run.metrics.nfz_incursions == 0
+    assert not [s.status for s in run.solves if "safe turn" in s.status]
 
 
 @pytest.mark.slow
