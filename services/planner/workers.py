@@ -74,7 +74,10 @@ def _low_priority(fn: Callable[..., Any], *args: Any) -> Any:
 
 
 def _imports() -> None:
-    import planners.trajectory  # noqa: F401  (import CasADi once, before the first mission)
+    # CasADi and the planner once, before the first mission (the package itself loads them
+    # lazily, on first use)
+    import planners.trajectory.horizon_nlp
+    import planners.trajectory.planner  # noqa: F401
 
 
 def _warm() -> int:
