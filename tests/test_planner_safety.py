@@ -9,6 +9,7 @@ import math
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -50,12 +51,11 @@ class Statuses:
         raise TimeoutError(mid)
 
 
-@pytest.fixture
-def planner_in_process(router_endpoint: str) -> Iterator[tuple[PlannerService, zenoh.Session]]:
-    """A planner in this process (its ledger and watchdogs inspectable), with short bounds."""
+@contextmanager
+def in_process(router_endpoint: str, cfg: PlannerConfig
+               ) -> Iterator[tuple[PlannerService, zenoh.Session]]:
+    """A planner in this process (its ledger, workers and watchdogs inspectable)."""
     session = open_client(router_endpoint)
-    cfg = PlannerConfig(pool=PoolSettings(workers=1, spares=0),
-                        watchdogs=Watchdogs(first_telemetry_s=2.0, waiting_s=2.0))
     svc = PlannerService(session, "p0", cfg)
     svc.start()
     try:
@@ -63,6 +63,15 @@ def planner_in_process(router_endpoint: str) -> Iterator[tuple[PlannerService, z
     finally:
         svc.stop()
         session.close()
+
+
+@pytest.fixture
+def planner_in_process(router_endpoint: str) -> Iterator[tuple[PlannerService, zenoh.Session]]:
+    """An in-process planner with short watchdog bounds."""
+    with in_process(router_endpoint, PlannerConfig(
+            pool=PoolSettings(workers=1, spares=0),
+            watchdogs=Watchdogs(first_telemetry_s=2.0, waiting_s=2.0))) as running:
+        yield running
 
 
 def test_strange_missions_are_refused_by_name_and_busy_is_by_cost(
@@ -116,12 +125,9 @@ def test_a_burst_of_busy_submissions_builds_nothing_in_the_workers(
         router_endpoint: str) -> None:
     """Refused missions get no warm copy: a burst of them must not fill the workers with
     builds while the admitted missions wait for their replans."""
-    session = open_client(router_endpoint)
     cfg = PlannerConfig(pool=PoolSettings(workers=1, spares=0),
                         admission=AdmissionSettings(workers=1, capacity_s_per_s=0.12))
-    svc = PlannerService(session, "p0", cfg)
-    svc.start()
-    try:
+    with in_process(router_endpoint, cfg) as (svc, session):
         assert submit_request(session, quick_mission("first", "v1")).state == "accepted"
         for k in range(6):
             with pytest.raises(SubmitError) as info:
@@ -130,9 +136,6 @@ def test_a_burst_of_busy_submissions_builds_nothing_in_the_workers(
         standby = [m for w in svc.pool._workers for m in w.standby]
         assert standby == [], standby
         assert svc.counters["busy"] == 6
-    finally:
-        svc.stop()
-        session.close()
 
 
 def test_the_fleets_clock_speed_is_learnt_and_priced(

@@ -271,9 +271,8 @@ class MissionPlanner:
                 spliced = self._splice(state, t_s, res.roll_cmd, flown)
                 if spliced is not None:
                     self.spliced += 1
-                    self.last = self._solved(t_s, res, spliced[0], spliced[1])
-                    self.last.spliced = True
-                    self.last.tail_cmd = spliced[2]
+                    states, cmds, tail = spliced
+                    self.last = self._solved(t_s, res, states, tail, cmds=cmds, spliced=True)
                     return self.last
             if why is not None and self.area is not None:
                 # a plan that may not be flown: once more from a guess along the flyable route
@@ -296,8 +295,7 @@ class MissionPlanner:
                                          self.check.zone_margin_m, self.check.area_margin_m)
                 tail = self._tail
         if res is not None and why is None:
-            out = self._solved(t_s, res, flown)
-            out.tail_cmd = tail
+            out = self._solved(t_s, res, flown, tail)
         else:
             self.fallbacks_total += 1
             out = self._fallback(state, x0, t_s, res, why or "rejected")
@@ -305,8 +303,10 @@ class MissionPlanner:
         self.last = out
         return out
 
-    def _solved(self, t_s: float, res: HorizonSolution, flown: Array,
-                cmds: Array | None = None) -> PlanOutcome:
+    def _solved(self, t_s: float, res: HorizonSolution, flown: Array, tail: Array | None,
+                cmds: Array | None = None, spliced: bool = False) -> PlanOutcome:
+        """A solved plan: the NLP's commands (or ``cmds``, a splice of them) and the
+        continuation that made its way out (None near the target, where a capture is it)."""
         return PlanOutcome(
             t0_s=t_s, dt_s=res.dt_s, states=flown,
             roll_cmd=(res.roll_cmd if cmds is None else cmds).copy(),
@@ -316,6 +316,7 @@ class MissionPlanner:
                              deadline_misses_total=self.deadline_misses_total,
                              objective=res.objective),
             beyond_cmd_rad=self._beyond(flown),
+            spliced=spliced, tail_cmd=tail,
         )
 
     def _capture_plan(self, state: LateralState, t_s: float, res: HorizonSolution | None,
@@ -332,7 +333,7 @@ class MissionPlanner:
             if self._arrives(fine):  # it enters the disc itself: nothing to compare
                 self.commit = (t_s, res.roll_cmd.copy())
                 self.captures_nlp += 1
-                return self._solved(t_s, res, flown)
+                return self._solved(t_s, res, flown, None)
         extra = []
         if self.commit is not None:
             t0, cmds = self.commit
@@ -358,7 +359,7 @@ class MissionPlanner:
                 best is None or nlp.cost_s <= best.cost_s + self.capture.options.commit_tol_s):
             self.commit = (t_s, nlp.cmds)
             self.captures_nlp += 1
-            return self._solved(t_s, res, flown)
+            return self._solved(t_s, res, flown, None)
         if best is None:
             return None
         n = self.horizon.M
@@ -522,11 +523,7 @@ class MissionPlanner:
         cont = self._continuation(end, self.horizon.M)
         if cont is None and known is not None and known.size >= max(1, reserve):
             # the rest of a continuation certified earlier, if it is still clear from here
-            fine_k: list[tuple[float, float]] = []
-            rollout(end, known, self.dt_s, self.request, fine_k)
-            pts = np.array(fine_k)
-            if zones_clear(pts, self.request, tol_m=0.0) and inside_area(pts, self.request):
-                cont = known
+            cont = known if self._clear_from(end, known) else None
         self._tail = cont
         return cont is not None
 
@@ -551,12 +548,17 @@ class MissionPlanner:
         for look in self.check.pursuit_lookaheads_m:  # a shorter look-ahead cuts fewer corners
             cmds = pursue(end, route[0], route[1], steps, self.dt_s, self.field_lateral,
                           (wx, wy), lookahead_m=look)
-            fine: list[tuple[float, float]] = []
-            rollout(end, cmds, self.dt_s, self.request, fine)
-            pts = np.array(fine)
-            if zones_clear(pts, self.request, tol_m=0.0) and inside_area(pts, self.request):
+            if self._clear_from(end, cmds):
                 return cmds
         return None
+
+    def _clear_from(self, start: LateralState, cmds: Array) -> bool:
+        """``cmds`` flown from ``start`` (0.05 s sub-steps) keep out of every inflated zone and
+        inside the area."""
+        fine: list[tuple[float, float]] = []
+        rollout(start, cmds, self.dt_s, self.request, fine)
+        pts = np.array(fine)
+        return zones_clear(pts, self.request, tol_m=0.0) and inside_area(pts, self.request)
 
     def _escape(self, state: LateralState) -> float | None:
         """`paper` preset: the geofence's constant command with the most clearance from here
