@@ -167,11 +167,20 @@ def test_a_vehicle_that_never_reports_or_never_takes_off_ends_the_mission(
     says ``waiting``: the mission ends too, each with its reason, within the bounds."""
     svc, session = planner_in_process
     statuses = Statuses(session)
+    first_plan: list[float] = []
+    plans = session.declare_subscriber(
+        keys.plan("nobody"), lambda _s: first_plan.append(time.monotonic()))
     t0 = time.monotonic()
     submit_request(session, quick_mission("nobody", "v-nobody"))
-    final = statuses.final("nobody", 30)
+    final = statuses.final("nobody", 40)
+    ended = time.monotonic()
+    plans.undeclare()
     assert final.state == "failed" and "never reported" in str(final.reason)
-    assert time.monotonic() - t0 < 2.0 + 10.0
+    # the stated bounds: a first plan within planning_s (30 s) of acceptance, then the end
+    # first_telemetry_s (2 s here) after it, plus the watchdog's tick and the bus
+    w = svc.config.watchdogs
+    assert first_plan and first_plan[0] - t0 < w.planning_s
+    assert ended - first_plan[0] < w.first_telemetry_s + 3.0, ended - first_plan[0]
 
     req = quick_mission("grounded", "v-grounded")
     submit_request(session, req)
