@@ -26,6 +26,9 @@ class PlannerLoad(BusMessage):
     admitted: NonNegative
     capacity: NonNegative
     missions: int = Field(ge=0)
+    warm_copies: int = Field(default=0, ge=0)
+    """Missions of other planners whose planner this one holds built (their successor's warm
+    copy): it takes each over without a build."""
 
 
 class MissionCopy(BusMessage):

@@ -275,10 +275,14 @@ async def _foxglove_session(url: str, mission_id: str, vehicle_id: str) -> dict[
             ("location", f"foxglove/vehicles/{vehicle_id}/location"),
             ("map", f"foxglove/missions/{mission_id}/map"),
             ("plan", f"foxglove/missions/{mission_id}/plan_path"))}
-        deadline = time.monotonic() + 40
+        # the first plan waits for its planner's build: tens of seconds on a loaded machine
+        deadline = time.monotonic() + 90
         while time.monotonic() < deadline and not all(len(v) >= 2 or (k == "map" and v)
                                                       for k, v in got.items()):
-            msg = await ws.receive(timeout=deadline - time.monotonic())
+            try:
+                msg = await ws.receive(timeout=deadline - time.monotonic())
+            except TimeoutError:
+                break  # the caller says which stream stayed empty
             if msg.type == aiohttp.WSMsgType.TEXT:
                 doc = json.loads(msg.data)
                 if doc["op"] == "advertise":

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from schemas import ErrorReply, MissionStatus, Plan, Telemetry
+from schemas import ErrorReply, MissionStatus, Plan, PlannerLoad, Telemetry
 from services.bus import keys
 from services.bus.codec import decode, payload_bytes
 from services.bus.session import open_client
@@ -39,7 +39,11 @@ class Recorder:
         self.plans: list[tuple[float, Plan]] = []
         self.status: list[tuple[float, MissionStatus]] = []
         self.telemetry: list[tuple[float, Telemetry]] = []
+        self.loads: list[tuple[float, PlannerLoad]] = []
         self._subs = [
+            session.declare_subscriber(
+                keys.LOAD_ANY, lambda s: self._add(self.loads, s, PlannerLoad)
+            ),
             session.declare_subscriber(keys.PLAN_ANY, lambda s: self._add(self.plans, s, Plan)),
             session.declare_subscriber(
                 keys.STATUS_ANY, lambda s: self._add(self.status, s, MissionStatus)
@@ -68,6 +72,16 @@ class Recorder:
             time.sleep(0.05)
         raise TimeoutError(f"{mid}: {self.states(mid)}")
 
+    def wait_warm_copy(self, planner_id: str, timeout_s: float) -> None:
+        """Until ``planner_id`` says it holds a built warm copy of some other planner's mission."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self.lock:
+                if any(m.planner_id == planner_id and m.warm_copies > 0 for _, m in self.loads):
+                    return
+            assert time.monotonic() < deadline, f"{planner_id} built no warm copy"
+            time.sleep(0.05)
+
     def wait_state(self, mid: str, state: str, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while state not in self.states(mid):
@@ -94,9 +108,10 @@ def test_killed_planner_is_replaced_within_a_second(
         assert owner in planners
         rec.wait_state("failover", "flying", 60)
         time.sleep(3.0)
+        other = next(n for n in planners if n != owner)
+        rec.wait_warm_copy(other, 120)  # the claim is for a successor holding its warm copy
         killed_at = time.monotonic()
         planners[owner].kill(signal.SIGKILL)
-        other = next(n for n in planners if n != owner)
         deadline = killed_at + 10
         first_new: float | None = None
         while first_new is None and time.monotonic() < deadline:

@@ -65,7 +65,8 @@ class ReservedCost:
         return self.admission.quote(planned, horizon_nodes(planned)[0]).reserved
 
 
-def snapshot(model: LoadModel, planner_id: str, sequence: int, missions: int) -> PlannerLoad:
+def snapshot(model: LoadModel, planner_id: str, sequence: int, missions: int,
+             warm_copies: int = 0) -> PlannerLoad:
     return PlannerLoad(
         planner_id=planner_id,
         sequence=sequence,
@@ -73,4 +74,5 @@ def snapshot(model: LoadModel, planner_id: str, sequence: int, missions: int) ->
         admitted=max(0.0, model.admitted_cost()),
         capacity=max(0.0, model.capacity()),
         missions=missions,
+        warm_copies=warm_copies,
     )

@@ -139,6 +139,8 @@ class Mission:
     next_replan_t: float = 0.0
     first_plan_wall: float | None = None
     prepared: bool = False
+    warm: bool = False
+    """This planner's warm copy of the mission is built (it is the mission's successor)."""
     last_plan_sent_wall: float = 0.0
     planned_json: str = ""
     """The request the workers plan (zones that cannot matter culled, validation.py)."""
@@ -386,8 +388,15 @@ class PlannerService:
                 return
             m.prepared = True
         self.pool.prepare(mission_id, m.planned_json).add_done_callback(
-            lambda f: log.info("planner %s: warm copy of mission %s %s", self.instance,
-                               mission_id, "ready" if f.exception() is None else "failed"))
+            functools.partial(self._warm_copy_built, m))
+
+    def _warm_copy_built(self, m: Mission, fut: Future[bool]) -> None:
+        ok = not fut.cancelled() and fut.exception() is None
+        log.info("planner %s: warm copy of mission %s %s", self.instance,
+                 m.request.mission_id, "ready" if ok else "failed")
+        with self.lock:
+            m.warm = ok
+        self._publish_load()
 
     # ----------------------------------------------------------------- placement
     def _place(self, status: MissionStatus) -> tuple[MissionStatus | None, ErrorReply | None]:
@@ -495,7 +504,10 @@ class PlannerService:
     def _publish_load(self) -> None:
         with self.lock:
             self._load_sequence += 1
-            msg = snapshot(self.load, self.instance, self._load_sequence, self._active_count())
+            warm = sum(1 for m in self.missions.values()
+                       if m.warm and not m.terminal and m.status.planner_id != self.instance)
+            msg = snapshot(self.load, self.instance, self._load_sequence, self._active_count(),
+                           warm)
             self._load_published = time.monotonic()
         self.session.put(keys.planner_load(self.instance), encode(msg), encoding=JSON)
 
@@ -865,6 +877,8 @@ class PlannerService:
                          error=ErrorReply(code="busy", mission_id=mid, message=decision.reason))
             return
         with self.lock:
+            if m.terminal:  # ended while this result was judged: its metrics are final
+                return
             if decision is not None and decision.verdict == "degraded":
                 m.period_s = decision.period_s
                 self.counters["degraded"] += 1
@@ -941,6 +955,7 @@ class PlannerService:
                     "error": error,
                 }
             )
+            m.status = status  # terminal with the metrics' snapshot: no later solve counts
         self.admission.release(m.request.mission_id)
         self._publish_status(status, m)
         self._publish_load()
