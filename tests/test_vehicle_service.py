@@ -49,13 +49,18 @@ def straight_plan(req: object, seq: int, t0: float, seconds: float = 30.0) -> Pl
 
 @contextmanager
 def accepted_mission(session: zenoh.Session, req: object,
-                     before_reply: Callable[[], None] | None = None) -> Iterator[Collector]:
-    """Act as the planner of ``req``: answer the fleet's record query (after ``before_reply``),
-    collect the vehicle's telemetry, and announce the mission accepted."""
+                     before_reply: Callable[[], None] | None = None,
+                     announce: bool = True, asked: Collector | None = None
+                     ) -> Iterator[Collector]:
+    """Act as the planner of ``req``: answer the fleet's record query (after ``before_reply``;
+    each query is added to ``asked``), collect the vehicle's telemetry, and (``announce``)
+    announce the mission accepted."""
     mid, vid = req.mission_id, req.vehicle_id  # type: ignore[attr-defined]
     tel = Collector()
 
     def on_record(query: zenoh.Query) -> None:
+        if asked is not None:
+            asked.add(True)
         if before_reply is not None:
             before_reply()
         status = MissionStatus(mission_id=mid, state="accepted", planner_id="test")
@@ -67,7 +72,8 @@ def accepted_mission(session: zenoh.Session, req: object,
     )
     try:
         time.sleep(0.3)
-        session.put(keys.status(mid), encode(MissionStatus(mission_id=mid, state="accepted")))
+        if announce:
+            session.put(keys.status(mid), encode(MissionStatus(mission_id=mid, state="accepted")))
         yield tel
     finally:
         sub.undeclare()
@@ -108,6 +114,35 @@ def test_a_plan_published_before_the_vehicle_spawned_is_flown(
             while tel.snapshot()[-1].mode != "loiter" and time.monotonic() < deadline:  # type: ignore[attr-defined]
                 time.sleep(0.05)
             assert tel.snapshot()[-1].mode == "loiter"  # type: ignore[attr-defined]
+    finally:
+        session.close()
+
+
+def test_a_vehicle_that_missed_the_accepted_status_flies_on_the_first_plan(
+    tmp_path: Path, router_endpoint: str, services: list[ServiceProcess]
+) -> None:
+    """The plan says the mission is live; a plan of a mission that ended spawns nothing."""
+    start_vehicle(services, tmp_path, router_endpoint, speed=2, model="kinematic")
+    session = open_client(router_endpoint)
+    req = quick_mission("missed", "uav-missed")
+    ended = quick_mission("ended", "uav-ended")
+    asked_ended = Collector()
+    try:
+        with accepted_mission(session, req, announce=False) as tel, \
+                accepted_mission(session, ended, announce=False, asked=asked_ended):
+            session.put(keys.status("ended"), encode(MissionStatus(
+                mission_id="ended", state="completed", planner_id="test")), encoding=JSON)
+            time.sleep(0.3)
+            session.put(keys.plan("ended"), encode(straight_plan(ended, 0, 0.0)), encoding=JSON)
+            session.put(keys.plan("missed"), encode(straight_plan(req, 0, 0.0)), encoding=JSON)
+            deadline = time.monotonic() + 15
+            flying: list[Telemetry] = []
+            while not flying and time.monotonic() < deadline:
+                flying = [t for t in tel.snapshot() if t.mode == "tracking"]  # type: ignore[attr-defined]
+                time.sleep(0.05)
+            assert flying, "the vehicle never spawned the mission it only saw a plan of"
+            assert {t.plan_sequence for t in flying} == {0}
+            assert not asked_ended.snapshot()  # the ended mission's record was never asked for
     finally:
         session.close()
 

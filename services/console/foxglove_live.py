@@ -124,10 +124,10 @@ class FoxgloveLive:
         return ch
 
     def _send(self, topic: str, schema: str, payload: bytes, latch: bool = False) -> None:
-        ch = self._channel(topic, schema)
-        if latch:
+        if latch:  # before the channel exists: a client subscribing to it at once gets it again
             with self.lock:
                 self.latched[topic] = payload
+        ch = self._channel(topic, schema)
         if ch.has_sinks():
             ch.log(payload, log_time=time.time_ns())
 

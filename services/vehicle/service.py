@@ -7,7 +7,8 @@ commands with a heading correction (planners/tracking.py), and, when no plan fre
 every zone and inside the area, in coverage where it can. Whatever it flies goes through the
 geofence (planners/geofence.py), the vehicle-side invariant: out of the zones, inside the area.
 A vehicle that waits at its start longer than ``WAITING_BOUND_S`` without a plan is dropped
-(its planner, whose watchdog ends such missions sooner, is gone).
+(its planner, whose watchdog ends such missions sooner, is gone). A mission's aircraft is
+spawned on its ``accepted`` status, or on its first plan when that status was missed.
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ runs."""
 TICK_S = 0.05
 WAITING_BOUND_S = 60.0
 """Wall seconds a vehicle waits at its start without any plan before it is dropped."""
+KEEP_ENDED = 10_000
+"""Ended missions remembered, so that a plan arriving after the end spawns no aircraft."""
 
 
 def plan_path(plan: Plan, t_s: float, request: MissionRequest
@@ -126,6 +129,10 @@ class VehicleService:
         self._publishers: dict[str, Any] = {}
         self.pending_plans: dict[str, Plan] = {}
         """Plans that arrived before their mission's aircraft was spawned (newest per mission)."""
+        self._spawning: set[str] = set()
+        """Missions whose aircraft a thread is spawning."""
+        self._ended: dict[str, None] = {}
+        """Missions known to have ended (the newest ``KEEP_ENDED``): a late plan spawns nothing."""
 
     def start(self) -> None:
         s = self.session
@@ -164,12 +171,36 @@ class VehicleService:
             if st.state in TERMINAL_STATES:
                 if v is not None:
                     v.finished = True
+                self._end(st.mission_id)
                 return
             if v is not None or st.state != "accepted":
                 return
-        threading.Thread(target=self._spawn, args=(st.mission_id,), daemon=True).start()
+        self._spawn_soon(st.mission_id, "accepted")
+
+    def _end(self, mission_id: str) -> None:
+        """Remember an ended mission (locked)."""
+        self._ended[mission_id] = None
+        while len(self._ended) > KEEP_ENDED:
+            self._ended.pop(next(iter(self._ended)))
+
+    def _spawn_soon(self, mission_id: str, why: str) -> None:
+        """Spawn the mission's aircraft in a thread of its own, once."""
+        with self.lock:
+            if (mission_id in self.vehicles or mission_id in self._spawning
+                    or mission_id in self._ended):
+                return
+            self._spawning.add(mission_id)
+        log.info("mission %s %s: spawning its aircraft", mission_id, why)
+        threading.Thread(target=self._spawn, args=(mission_id,), daemon=True).start()
 
     def _spawn(self, mission_id: str) -> None:
+        try:
+            self._spawn_from_record(mission_id)
+        finally:
+            with self.lock:
+                self._spawning.discard(mission_id)
+
+    def _spawn_from_record(self, mission_id: str) -> None:
         """Fetch the accepted mission's request and put its aircraft at the start pose."""
         record = None
         for _ in range(5):
@@ -220,9 +251,10 @@ class VehicleService:
                     self.pending_plans[plan.mission_id] = plan
                 while len(self.pending_plans) > 1000:
                     self.pending_plans.pop(next(iter(self.pending_plans)))
-                return
-            if plan_is_newer(plan, v.plan):
+            elif plan_is_newer(plan, v.plan):
                 v.plan = plan
+        if v is None:  # the accepted status was missed: the plan says the mission is live
+            self._spawn_soon(plan.mission_id, "planned")
 
     # ------------------------------------------------------------- simulation
     def _run(self) -> None:
@@ -250,6 +282,7 @@ class VehicleService:
                 self._publish(mid, v, final=True)
                 with self.lock:
                     self.vehicles.pop(mid, None)
+                    self._end(mid)
                 self.fleet.remove(mid)
                 pub = self._publishers.pop(mid, None)
                 if pub is not None:
