@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -11,9 +12,13 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 from hypothesis import settings
+
+if TYPE_CHECKING:
+    from schemas import Plan
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -211,4 +216,33 @@ def start_vehicle(
         str(speed),
         "--model",
         model,
+    )
+
+
+def straight_plan(req: object, seq: int, t0: float, seconds: float = 30.0) -> Plan:
+    """A straight-ahead plan from the start pose of ``req`` (the test acting as a planner)."""
+    from schemas import HorizonState, Plan, SolveStats
+
+    s = req.start  # type: ignore[attr-defined]
+    psi = math.radians(s.heading_deg)
+    v = 23.15
+    nodes = [
+        HorizonState(
+            t_s=t0 + k * 0.25,
+            x_m=s.x_m + v * math.cos(psi) * k * 0.25,
+            y_m=s.y_m + v * math.sin(psi) * k * 0.25,
+            heading_deg=s.heading_deg,
+            roll_deg=0.0,
+            roll_cmd_deg=0.0,
+        )
+        for k in range(int(seconds / 0.25))
+    ]
+    return Plan(
+        mission_id=req.mission_id,
+        planner_id="test",
+        sequence=seq,  # type: ignore[attr-defined]
+        valid_from_s=t0,
+        step_s=0.25,
+        horizon=nodes,
+        solve=SolveStats(status="test", solve_ms=0.0),
     )

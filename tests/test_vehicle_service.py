@@ -11,40 +11,14 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from schemas import HorizonState, MissionRecord, MissionStatus, Plan, SolveStats, Telemetry
+from schemas import MissionRecord, MissionStatus, Telemetry
 from services.bus import keys
 from services.bus.codec import JSON, decode, encode, payload_bytes
 from services.bus.session import open_client
 
-from conftest import Collector, ServiceProcess, quick_mission, start_vehicle
+from conftest import Collector, ServiceProcess, quick_mission, start_vehicle, straight_plan
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def straight_plan(req: object, seq: int, t0: float, seconds: float = 30.0) -> Plan:
-    s = req.start  # type: ignore[attr-defined]
-    psi = math.radians(s.heading_deg)
-    v = 23.15
-    nodes = [
-        HorizonState(
-            t_s=t0 + k * 0.25,
-            x_m=s.x_m + v * math.cos(psi) * k * 0.25,
-            y_m=s.y_m + v * math.sin(psi) * k * 0.25,
-            heading_deg=s.heading_deg,
-            roll_deg=0.0,
-            roll_cmd_deg=0.0,
-        )
-        for k in range(int(seconds / 0.25))
-    ]
-    return Plan(
-        mission_id=req.mission_id,
-        planner_id="test",
-        sequence=seq,  # type: ignore[attr-defined]
-        valid_from_s=t0,
-        step_s=0.25,
-        horizon=nodes,
-        solve=SolveStats(status="test", solve_ms=0.0),
-    )
 
 
 @contextmanager

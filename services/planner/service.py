@@ -117,6 +117,9 @@ KEEP_FINISHED = 1000
 PENDING_TIMEOUT_S = 30.0
 """A submission seen but never placed (its primary died before answering) is forgotten."""
 COPY_TIMEOUT_S = 2.0
+CATCH_UP_PERIOD_S = 5.0
+"""A planner asks another for copies of its missions at most this often, when it sees plans of
+a mission it does not know."""
 """How long a starting planner waits for the others' copies of the missions in flight."""
 
 
@@ -200,6 +203,8 @@ class PlannerService:
             "assigned_here": 0,
         }
         self._decls: list[Any] = []
+        self._caught_up: dict[str, float] = {}
+        """When this planner last copied each other planner's missions (``_on_plan``)."""
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="planner-watchdog", daemon=True)
 
@@ -544,10 +549,12 @@ class PlannerService:
                 body = encode(c)
             query.reply(keys.planner_missions(self.instance), body, encoding=JSON)
 
-    def _copy_missions(self) -> None:
-        """Copy the missions in flight from the live planners (before this one is live)."""
+    def _copy_missions(self, source: str | None = None) -> None:
+        """Copy the missions in flight from the live planners (before this one is live), or
+        from planner ``source`` only."""
         copied = 0
-        for reply in self.session.get(keys.MISSION_COPIES_ANY, timeout=COPY_TIMEOUT_S):
+        selector = keys.MISSION_COPIES_ANY if source is None else keys.planner_missions(source)
+        for reply in self.session.get(selector, timeout=COPY_TIMEOUT_S):
             if reply.ok is None:
                 continue
             try:
@@ -725,14 +732,33 @@ class PlannerService:
         plan = decode_sample(sample, Plan, self.counters)
         if plan is None:
             return
+        other = plan.planner_id != self.instance
+        catch_up = placed = False
         with self.lock:
             m = self.missions.get(plan.mission_id)
             if m is None:
-                return
-            if plan.sequence > m.sequence_seen:
-                m.sequence_seen = plan.sequence
-                if plan.planner_id != self.instance:
-                    m.last_plan = plan
+                # a mission in flight this planner never heard of (its submission or copy
+                # came before this planner was reachable): copy it from the planner flying it
+                now = time.monotonic()
+                if other and now - self._caught_up.get(plan.planner_id, -math.inf) >= (
+                        CATCH_UP_PERIOD_S):
+                    self._caught_up[plan.planner_id] = now
+                    catch_up = True
+            else:
+                if plan.sequence > m.sequence_seen:
+                    m.sequence_seen = plan.sequence
+                    if other:
+                        m.last_plan = plan
+                if other and m.assigned is None and not m.terminal:
+                    m.assigned = plan.planner_id  # its accepted status was missed
+                    placed = True
+        if catch_up:
+            log.info("planner %s: plans of a mission it does not know: copying the missions of"
+                     " %s", self.instance, plan.planner_id)
+            threading.Thread(target=self._copy_missions, args=(plan.planner_id,),
+                             daemon=True).start()
+        if placed:
+            self._standby(plan.mission_id)
 
     def _on_telemetry(self, sample: zenoh.Sample) -> None:
         try:
