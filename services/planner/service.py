@@ -117,10 +117,10 @@ KEEP_FINISHED = 1000
 PENDING_TIMEOUT_S = 30.0
 """A submission seen but never placed (its primary died before answering) is forgotten."""
 COPY_TIMEOUT_S = 2.0
+"""How long a starting planner waits for the others' copies of the missions in flight."""
 CATCH_UP_PERIOD_S = 5.0
 """A planner asks another for copies of its missions at most this often, when it sees plans of
 a mission it does not know."""
-"""How long a starting planner waits for the others' copies of the missions in flight."""
 
 
 @dataclass
