@@ -179,8 +179,6 @@ class MissionPlanner:
         self.spliced = 0
         """Solved plans flown for one replan period, then along the plan in force
         (``_splice``)."""
-        self._tail: Array | None = None
-        """The continuation that made the last passing check's way out (``_way_out``)."""
         self.skipped = 0
         """Replan instants whose solve was skipped (``on_plan``)."""
         self._skips = 0
@@ -264,9 +262,9 @@ class MissionPlanner:
         if res is not None and why is None:
             # what the vehicle will fly: the commands rolled out through the simulator's RK4;
             # near the target the way out is a capture, judged below
-            flown, why = self._check(state, res.roll_cmd, res.dt_s, self.check.zone_margin_m,
-                                     self.check.area_margin_m, way_out=not near)
-            tail = self._tail
+            flown, why, tail = self._check(state, res.roll_cmd, res.dt_s,
+                                           self.check.zone_margin_m, self.check.area_margin_m,
+                                           way_out=not near)
             if why == NO_WAY_OUT and self.area is not None:
                 spliced = self._splice(state, t_s, res.roll_cmd, flown)
                 if spliced is not None:
@@ -279,21 +277,20 @@ class MissionPlanner:
                 # (another local solution) before a fallback
                 retry = getattr(self.horizon, "retry_along_route", lambda: None)()
                 if retry is not None and np.all(np.isfinite(retry.roll_cmd)):
-                    flown2, why2 = self._check(state, retry.roll_cmd, retry.dt_s,
+                    flown2, why2, tail2 = self._check(state, retry.roll_cmd, retry.dt_s,
                                                self.check.zone_margin_m,
                                                self.check.area_margin_m, way_out=not near)
                     retry.solve_ms += res.solve_ms
                     if why2 is None:
-                        res, flown, why, tail = retry, flown2, None, self._tail
+                        res, flown, why, tail = retry, flown2, None, tail2
         if near:
             out = self._capture_plan(state, t_s, res, why)
             if out is not None:
                 self.last = out
                 return out
             if res is not None and why is None:  # no capture from here: the far-field rule
-                flown, why = self._check(state, res.roll_cmd, res.dt_s,
-                                         self.check.zone_margin_m, self.check.area_margin_m)
-                tail = self._tail
+                flown, why, tail = self._check(state, res.roll_cmd, res.dt_s,
+                                               self.check.zone_margin_m, self.check.area_margin_m)
         if res is not None and why is None:
             out = self._solved(t_s, res, flown, tail)
         else:
@@ -366,7 +363,7 @@ class MissionPlanner:
         cmds = best.cmds[:n]
         if cmds.size < n:
             cmds = np.concatenate([cmds, np.full(n - cmds.size, cmds[-1])])
-        states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0, way_out=False)
+        states, bad, _ = self._check(state, cmds, self.dt_s, 0.0, 0.0, way_out=False)
         if bad is not None:
             return None
         self.commit = (t_s, best.cmds)
@@ -391,7 +388,7 @@ class MissionPlanner:
 
     def _check(self, state: LateralState, cmds: Array, dt: float, zone_margin_m: float,
                area_margin_m: float, way_out: bool = True, known: Array | None = None,
-               reserve: int = 1) -> tuple[Array, str | None]:
+               reserve: int = 1) -> tuple[Array, str | None, Array | None]:
         """The node states of ``cmds`` flown from ``state`` (the simulator's RK4, 0.05 s
         sub-steps) and why they may not be flown (None: they may).
 
@@ -400,16 +397,16 @@ class MissionPlanner:
         planners/escape.py), unless it arrives on the way; not the zones for `skytether`, whose
         horizons often end in corridors between zones that no constant turn clears (the
         guidance route does: with that test the sweep had 415 fallbacks against 16)."""
-        self._tail = None
         fine: list[tuple[float, float]] = []
         flown = rollout(state, cmds, dt, self.request, fine)
         if not zones_clear(np.array(fine), self.request, tol_m=-zone_margin_m):
-            return flown, "enters a no-fly zone"
+            return flown, "enters a no-fly zone", None
         if not self._inside(fine, area_margin_m):
-            return flown, "leaves the area"
-        if way_out and not self._way_out(fine, flown, known, reserve):
-            return flown, NO_WAY_OUT
-        return flown, None
+            return flown, "leaves the area", None
+        if not way_out:
+            return flown, None, None
+        ok, tail = self._way_out(fine, flown, known, reserve)
+        return flown, None if ok else NO_WAY_OUT, tail
 
     def _fallback(self, state: LateralState, x0: Array, t_s: float,
                   res: HorizonSolution | None, why: str) -> PlanOutcome:
@@ -424,19 +421,20 @@ class MissionPlanner:
             # flown from the measured state, the shifted commands must still clear every
             # zone (the aircraft may have drifted, or the tail may be an earlier fallback's)
             cmds, known = shifted
-            states, bad = self._check(state, cmds, self.dt_s, 0.0, 0.0, known=known)
+            states, bad, tail = self._check(state, cmds, self.dt_s, 0.0, 0.0, known=known)
             if bad is None:
                 kind = "shifted previous solution"
-                return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, kind)
+                return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, kind, tail)
         if self.area is not None:
             cont = self._continuation(state, n)
             if cont is not None:  # a certified continuation from here
-                states, bad = self._check(state, cont[:n], self.dt_s, 0.0, 0.0, known=cont[n:])
+                states, bad, tail = self._check(state, cont[:n], self.dt_s, 0.0, 0.0,
+                                                known=cont[n:])
                 if bad is None:
                     return self._fb_outcome(t_s, states, cont[:n], status, solve_ms, iters,
-                                            "certified continuation")
+                                            "certified continuation", tail)
         states, cmds = safe_turn(state, self.request, n, self.dt_s, self._escape(state))
-        return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn")
+        return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn", None)
 
     def _shifted(self, prev: PlanOutcome | None, start: LateralState, t_from: float, n: int
                  ) -> tuple[Array, Array | None] | None:
@@ -486,10 +484,10 @@ class MissionPlanner:
         # a splice must leave half a horizon of kept continuation: when the next one fails,
         # the fallback (the spliced plan shifted, accepting any of it that is left) still has
         # a way out, and flies it for up to that long
-        states, bad = self._check(state, spliced, self.dt_s, self.check.zone_margin_m,
-                                  self.check.area_margin_m, known=known,
-                                  reserve=self.horizon.M // 2)
-        return None if bad is not None else (states, spliced, self._tail)
+        states, bad, kept = self._check(state, spliced, self.dt_s, self.check.zone_margin_m,
+                                        self.check.area_margin_m, known=known,
+                                        reserve=self.horizon.M // 2)
+        return None if bad is not None else (states, spliced, kept)
 
     def _inside(self, fine: list[tuple[float, float]], margin_m: float) -> bool:
         """`skytether` preset: the rollout keeps ``margin_m`` inside the area until it arrives
@@ -505,27 +503,28 @@ class MissionPlanner:
         return inside_area(pts, self.request, margin_m)
 
     def _way_out(self, fine: list[tuple[float, float]], states: Array,
-                 known: Array | None = None, reserve: int = 1) -> bool:
+                 known: Array | None = None, reserve: int = 1
+                 ) -> tuple[bool, Array | None]:
         """The horizon ends with a way out (or the aircraft arrives on the way): of every zone
         for `paper` (some constant turn keeps out), a certified continuation for `skytether`
         (``_continuation``), or failing one, ``known``: what is left of the continuation a
         previous check certified, if at least ``reserve`` commands of it are left and it still
         keeps out of the zones and inside the area (a shifted plan's end moves along that
         continuation, and a fresh test from there can fail where the kept one still holds).
-        The continuation is kept in ``_tail``."""
+        Returns whether there is one, and the continuation that makes it (None when the way out
+        is the arrival or the fence's, or none is needed)."""
         if self._arrives(fine):
-            return True
+            return True, None
         end = _lateral(states[-1])
         if self.fence is not None:
-            return self.fence.has_way_out(end)
+            return self.fence.has_way_out(end), None
         if self.area is None:
-            return True
+            return True, None
         cont = self._continuation(end, self.horizon.M)
         if cont is None and known is not None and known.size >= max(1, reserve):
             # the rest of a continuation certified earlier, if it is still clear from here
             cont = known if self._clear_from(end, known) else None
-        self._tail = cont
-        return cont is not None
+        return cont is not None, cont
 
     def _continuation(self, end: LateralState, n: int) -> Array | None:
         """`skytether`: at least n (and a horizon's) commands on the node grid that keep a
@@ -567,9 +566,8 @@ class MissionPlanner:
         return None if self.fence is None else self.fence.escape(state)
 
     def _fb_outcome(self, t0: float, states: Array, cmds: Array, status: str, solve_ms: float,
-                    iters: int, kind: str) -> PlanOutcome:
-        """A fallback's outcome; the continuation of the check it passed is kept (none for the
-        safe turn)."""
+                    iters: int, kind: str, tail: Array | None) -> PlanOutcome:
+        """A fallback's outcome, with the continuation of the check it passed (``tail``)."""
         return PlanOutcome(
             t0_s=t0, dt_s=self.dt_s, states=states, roll_cmd=cmds,
             stats=SolveStats(status=f"{status}; fallback: {kind}", solve_ms=solve_ms,
@@ -577,6 +575,6 @@ class MissionPlanner:
                              fallbacks_total=self.fallbacks_total,
                              deadline_misses_total=self.deadline_misses_total, objective=None),
             beyond_cmd_rad=self._beyond(states),
-            tail_cmd=None if kind == "safe turn" else self._tail,
+            tail_cmd=tail,
         )
 
