@@ -36,6 +36,9 @@ from services.recorder import foxglove as fx
 log = logging.getLogger("skytether.console.foxglove")
 
 TICK_S = 0.1
+RESEND_TICKS = 20
+"""A topic just subscribed is sent again at the first tick its subscriber is among the channel's
+sinks (the listener hears of a subscription before it is in place), for this many ticks."""
 """Positions and plans wait at most this long before they are sent to Foxglove; a vehicle's
 newest position of each tick is sent (10 Hz; the Map panel needs no more, as in the recorder)."""
 SCHEMAS = {name: foxglove.Schema(name=name, encoding="jsonschema",
@@ -66,7 +69,7 @@ class _Listener(ServerListener):
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self.owner.lock:
-            self.owner.resend.add(str(channel.topic))
+            self.owner.resend[str(channel.topic)] = RESEND_TICKS
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         return None
@@ -89,7 +92,8 @@ class FoxgloveLive:
     server: Any = None
     channels: dict[str, Any] = field(default_factory=dict)
     latched: dict[str, bytes] = field(default_factory=dict)
-    resend: set[str] = field(default_factory=set)
+    resend: dict[str, int] = field(default_factory=dict)
+    """Topics to send again once subscribed, with the ticks left to wait for the subscriber."""
     lock: threading.Lock = field(default_factory=threading.Lock)
     missions: dict[str, _Mission] = field(default_factory=dict)
     fixes: dict[str, tuple[str, float, float, float]] = field(default_factory=dict)
@@ -171,7 +175,14 @@ class FoxgloveLive:
         """Send what arrived since the last tick: each vehicle's newest position and each
         mission's newest plan, all converted to WGS84 in one vectorised call per map origin."""
         with self.lock:
-            again, self.resend = self.resend, set()
+            pending, self.resend = self.resend, {}
+            again = set()
+            for topic, ticks in pending.items():
+                ch = self.channels.get(topic)
+                if ch is not None and ch.has_sinks():
+                    again.add(topic)
+                elif ticks > 1:
+                    self.resend[topic] = ticks - 1
         plans = {m: xy for m, xy in self.plans.items() if m in self.missions}
         fixes, self.fixes, self.plans = list(self.fixes.values()), {}, {}
         self.last_plan.update(plans)
