@@ -27,7 +27,7 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +51,9 @@ from planners.guidance import (
 )
 from planners.guidance import RASTER_M as _RASTER_M
 from planners.min_time import MinTimeFlight, fly_min_time
+
+if TYPE_CHECKING:
+    from planners.start_fan import Entry
 from schemas.common import STANDARD_GRAVITY_M_S2
 from schemas.mission import MissionRequest, ObjectiveWeights
 
@@ -321,7 +324,9 @@ class HeadingField:
         # in 16 bits as the node offset (≤ MAX_CELLS each way) and the direction, 0.33 MB a
         # mission (NO_NEXT at a goal or where no flyable way on exists)
         self._next = _next_codes(nxt, lat.nx)
-        # V itself (0.65 MB): kept only for plots and diagnostics
+        self._cost = dist.astype(np.float32)
+        """V(node, θ_k) per lattice state, for pricing entries from a pose (0.65 MB)."""
+        # V on the uniform directions (0.65 MB): kept only for plots and diagnostics
         v = dist.reshape(lat.ny, lat.nx, NK)
         self.loop_cost = (weights.w_target + weights.w_connectivity) * 2 * (
             2 * math.pi * request.vehicle.turn_radius_m / request.vehicle.airspeed_m_s)
@@ -380,6 +385,21 @@ class HeadingField:
             if states:
                 px, py = lat.xy(np.asarray(states) // NK)
                 return np.concatenate([[x_m], px]), np.concatenate([[y_m], py])
+        return None
+
+    def route_via(self, entries: list[Entry]) -> tuple[Array, Array] | None:
+        """The cheapest flown entry (planners/start_fan.py) plus V at its state, and the route:
+        the entry's path, then the lattice route on from its node; None if no entry has a
+        flyable way on."""
+        w1, w2 = self.weights.w_target, self.weights.w_connectivity
+        priced = [(w1 * e.time_s + w2 * e.outage_s + float(self._cost[e.state]), i)
+                  for i, e in enumerate(entries) if np.isfinite(self._cost[e.state])]
+        for _cost, i in sorted(priced):
+            e = entries[i]
+            states = self._walk(e.state)
+            if states:
+                px, py = self.lattice.xy(np.asarray(states[1:], dtype=np.int64) // NK)
+                return np.concatenate([e.x_m, px]), np.concatenate([e.y_m, py])
         return None
 
     def excess_patch(self, cx: float, cy: float, half: int, step: int

@@ -30,7 +30,15 @@ from scipy.sparse.csgraph import dijkstra
 from planners.ahp import resolve_weights
 from planners.escape import check_start_escape
 from planners.guidance import GuidanceInfeasible, lattice_path, route_figures
-from planners.heading_lattice import NK, THETA, fly_min_time, flyable_start, ground_track
+from planners.heading_lattice import (
+    NK,
+    THETA,
+    HeadingLattice,
+    fly_min_time,
+    flyable_start,
+    ground_track,
+)
+from planners.start_fan import Entry, entry_matrix, start_entries
 from schemas.messages import MissionMetrics
 from schemas.mission import (
     AhpJudgment,
@@ -289,6 +297,7 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
     flyable route from the start state."""
     w = resolve_weights(request)
     lat, start, goals, extra = flyable_start(request, spacing_m, margin_m)
+    entries = start_entries(request, lat, margin_m)
     bound = request.planner.max_outage_s
     track0 = ground_track(math.radians(request.start.heading_deg),
                           request.vehicle.airspeed_m_s, *request.wind.components_m_s)
@@ -296,26 +305,28 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
     multipliers = range(11) if bound is not None else range(1)
     for j in multipliers:
         wc = w.w_connectivity * 2.0**j if (w.w_connectivity or not j) else 0.01 * 2.0**j
-        dist, pred = dijkstra(lat.matrix(w.w_target, wc + 1e-4), indices=start,
-                              return_predecessors=True)
-        if not np.isfinite(dist[goals]).any():
+        route = _from_start(lat, start, extra, track0, entries, goals, w.w_target, wc + 1e-4)
+        if route is None:
             raise GuidanceInfeasible("target: no flyable route from the start state")
-        goal = int(goals[np.argmin(dist[goals])])
-        nodes = lattice_path(pred, start, goal, forward=True)
+        nodes, entry = route
         f = route_figures(lat, nodes)
-        if bound is not None and f.longest_outage_s > bound:
+        longest = f.longest_outage_s + entry.trailing_outage_s
+        if bound is not None and longest > bound:
             continue
-        cands.append((objective(w, f.flight_time_s + extra, f.disconnection_time_s),
-                      f.flight_time_s + extra, f.disconnection_time_s, "lattice",
-                      _state_turning(nodes, track0)))
+        cands.append((objective(w, f.flight_time_s + entry.time_s,
+                                f.disconnection_time_s + entry.outage_s),
+                      f.flight_time_s + entry.time_s, f.disconnection_time_s + entry.outage_s,
+                      "lattice", entry.turn_rad + _state_turning(nodes, THETA[nodes[0] % NK])))
         if bound is not None:
             break
     # the least-time flight from the lattice's shortest route
-    dist, pred = dijkstra(lat.matrix(1.0, 1e-4), indices=start, return_predecessors=True)
-    goal = int(goals[np.argmin(dist[goals])])
-    nodes = lattice_path(pred, start, goal, forward=True)
-    px, py = lat.xy(np.asarray(nodes) // NK)
-    ls = fly_min_time(request, px, py, float(dist[goal]) + extra)
+    route = _from_start(lat, start, extra, track0, entries, goals, 1.0, 1e-4)
+    ls = None
+    if route is not None:
+        nodes, entry = route
+        px, py = lat.xy(np.asarray(nodes) // NK)
+        ls = fly_min_time(request, px, py, route_figures(lat, nodes).flight_time_s
+                          + entry.time_s)
     if ls is not None:
         m = ls.metrics
         if bound is None or m.longest_outage_s <= bound:
@@ -330,6 +341,33 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
     best = min(cands, key=lambda c: c[0])
     return Reference(best[0], best[1], best[2], best[3], best[4], ls is not None,
                      None if bound is None else True)
+
+
+def _from_start(lat: HeadingLattice, start: int, extra_s: float, track0: float,
+                entries: list[Entry],
+                goals: NDArray[np.int64], w_time: float, w_outage: float
+                ) -> tuple[list[int], Entry] | None:
+    """The optimal lattice route from the true start: over the flown entries
+    (planners/start_fan.py) when any reaches a goal, else from the nearest start state (its
+    straight leg ``extra_s`` and the turn from the start track ``track0`` to its direction as
+    the entry); the route's states and its entry."""
+    graph = lat.matrix(w_time, w_outage)
+    if entries:
+        n = graph.shape[0]
+        dist, pred = dijkstra(entry_matrix(graph, entries, w_time, w_outage), indices=n,
+                              return_predecessors=True)
+        if np.isfinite(dist[goals]).any():
+            goal = int(goals[np.argmin(dist[goals])])
+            nodes = lattice_path(pred, n, goal, forward=True)[1:]
+            entry = min((e for e in entries if e.state == nodes[0]),
+                        key=lambda e: w_time * e.time_s + w_outage * e.outage_s)
+            return nodes, entry
+    dist, pred = dijkstra(graph, indices=start, return_predecessors=True)
+    if not np.isfinite(dist[goals]).any():
+        return None
+    goal = int(goals[np.argmin(dist[goals])])
+    turn = abs((float(THETA[start % NK]) - track0 + math.pi) % (2 * math.pi) - math.pi)
+    return lattice_path(pred, start, goal, forward=True), Entry(start, extra_s, 0.0, 0.0, turn)
 
 
 # -- judging ---------------------------------------------------------------------------------

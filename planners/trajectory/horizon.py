@@ -17,6 +17,7 @@ import numpy as np
 from planners.escape import ground_turn_radius_max, lateral_params
 from planners.guidance import Guidance
 from planners.heading_lattice import HeadingField, ground_track
+from planners.start_fan import start_entries
 from planners.trajectory.base import Array, HorizonSolution
 from planners.trajectory.horizon_nlp import FAR, shared_nlp
 from planners.trajectory.options import SkytetherOptions
@@ -234,8 +235,14 @@ class SkytetherHorizon:
         the current state (same parameters, so the objectives compare); solve times add up."""
         nlp = self.nlp
         wind = self.request.wind.components_m_s
-        track = ground_track(float(x0[2]), nlp.v, *wind)
-        route = self.field.route_from(float(x0[0]), float(x0[1]), track)
+        if self.solves == 1:
+            # the first: from the pose itself, over the flown entries into the lattice
+            route = self.field.route_via(start_entries(
+                self.request, self.field.lattice, self.options.guidance.heading_margin_m,
+                pose=LateralState(*map(float, x0))))
+        else:
+            route = self.field.route_from(float(x0[0]), float(x0[1]),
+                                          ground_track(float(x0[2]), nlp.v, *wind))
         if route is None:
             return warm
         roll = pursue(LateralState(*map(float, x0)), route[0], route[1], self.M, self.dt,

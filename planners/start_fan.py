@@ -1,0 +1,221 @@
+"""Lattice entries from the exact start pose (docs/formulation.md, planner §3).
+
+The heading lattice's states are (node, track direction θ_k). A mission starts at a pose that is
+on neither: wings level at a heading that is seldom one of the 16 directions. Entering the
+lattice at the nearest node in the nearest direction (or the two either side, when a zone just
+ahead blocks it) changes the track by up to about 60° for free. Here the entry is flown instead: for
+each direction θ_k and each turn side, the lateral model (eq. 24, 28–29 in steady wind) turns at
+the bank limit until the track settles on θ_k, then flies straight up to ``STRAIGHT_STEPS`` node
+spacings; the entry ends at the lattice node nearest to where it stopped (the leg to that node
+flown at the ground speed). An entry that comes within r_zone + r_uav + margin of a zone, or
+within ``AREA_MARGIN_M`` of the area's edge, is dropped.
+
+The entries bank at once (``ROLL_LAG_S``), as the lattice's own arcs do, so a route is priced by
+one rule from its first metre to the target. With the vehicle's roll lag τ = 0.76 s instead, an
+entry rolls out for 2–3 s before the lattice may take over, and a turn begun at once between two
+close zones is lost (seed 43: J_ref +31 % where a pursuit of the lattice route from the exact
+start came within 2 % of it).
+
+Each entry carries its flight time and its time outside coverage, so a search from a virtual
+source over the entries (:func:`entry_matrix`) prices the whole route from the true start.
+
+Pure: numpy and scipy, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix, hstack, vstack
+
+from planners.escape import lateral_params
+from planners.heading_lattice import NK, THETA, HeadingLattice
+from schemas.common import STANDARD_GRAVITY_M_S2 as G
+from schemas.mission import MissionRequest
+from simulator.lateral import LateralParams, LateralState, rk4_step, start_state
+
+Array = NDArray[np.float64]
+
+STEP_S = 0.05
+"""RK4 step of the entry flights."""
+SETTLE_RAD = math.radians(3.0)
+"""An entry has settled when its track is within this of θ_k and its roll within 1°."""
+MAX_TURN_RAD = 1.75 * math.pi
+"""Entries that would turn further than this (the long way round) are not flown."""
+STRAIGHT_STEPS = 3
+"""After settling, an entry may fly straight up to this many node spacings before it snaps to
+its node (the one with the shortest snap is kept per direction and side)."""
+AREA_MARGIN_M = 1.0
+ROLL_LAG_S: float | None = 0.05
+"""The entries' roll time constant (s): one RK4 step, i.e. they bank at once like the lattice's
+arcs (None: the vehicle's τ)."""
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One flown entry: the lattice state it ends in, its flight time, its time outside
+    coverage, its trailing outage (from the last covered sample to its end) and its turn."""
+
+    state: int
+    time_s: float
+    outage_s: float
+    trailing_outage_s: float
+    turn_rad: float
+    x_m: Array = field(default_factory=lambda: np.zeros(0))
+    y_m: Array = field(default_factory=lambda: np.zeros(0))
+    """The flown path, its node included (empty for an entry that was not flown)."""
+
+
+def _track(s: LateralState, v: float, wx: float, wy: float) -> float:
+    return math.atan2(v * math.sin(s.psi_rad) + wy, v * math.cos(s.psi_rad) + wx)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _fly(request: MissionRequest, s: LateralState, theta: float, side: int,
+         roll_lag_s: float | None) -> tuple[Array, Array, float] | None:
+    """The entry's samples (x, y every STEP_S, the start included) and its end track, turning
+    to ``side`` (+1 left) until the track settles on ``theta``; None if it turns too far."""
+    veh = lateral_params(request)
+    p = LateralParams(veh.airspeed_m_s, roll_lag_s if roll_lag_s is not None
+                      else veh.roll_time_constant_s, veh.bank_limit_rad)
+    wx, wy = request.wind.components_m_s
+    v = p.airspeed_m_s
+    remaining = (side * (theta - _track(s, v, wx, wy))) % (2 * math.pi)
+    if remaining > 2 * math.pi - SETTLE_RAD:
+        remaining = 0.0  # already on θ_k
+    if remaining > MAX_TURN_RAD:
+        return None
+    xs, ys = [s.x_m], [s.y_m]
+    last = _track(s, v, wx, wy)
+    turned = 0.0
+    for _ in range(int(60.0 / STEP_S)):
+        err = remaining - turned
+        # roll-out anticipation: the track still turns by about g·|φ|·τ / v_g after the
+        # command goes to zero (first-order roll lag, small angles)
+        vg = math.hypot(v * math.cos(s.psi_rad) + wx, v * math.sin(s.psi_rad) + wy)
+        lead = G * math.tan(abs(s.phi_rad)) * p.roll_time_constant_s / max(vg, 1.0)
+        cmd = side * p.bank_limit_rad if err > lead else 0.0
+        if err <= SETTLE_RAD and abs(s.phi_rad) < math.radians(1.0):
+            return np.asarray(xs), np.asarray(ys), _track(s, v, wx, wy)
+        s = rk4_step(s, cmd, STEP_S, p, wx, wy)
+        tr = _track(s, v, wx, wy)
+        turned += side * _wrap(tr - last)
+        last = tr
+        xs.append(s.x_m)
+        ys.append(s.y_m)
+    return None
+
+
+def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
+                  roll_lag_s: float | None = ROLL_LAG_S, pose: LateralState | None = None
+                  ) -> list[Entry]:
+    """The flown entries into the heading lattice ``lat`` from ``pose`` (the request's start
+    pose by default; module docstring); ``margin_m`` is the lattice's clearance beyond
+    r_zone + r_uav."""
+    s0 = pose if pose is not None else start_state(request.start)
+    h = lat.h
+    m = request.map
+    b = m.bounds
+    r_uav = request.vehicle.safety_radius_m
+    zx = np.array([z.x_m for z in m.no_fly_zones])
+    zy = np.array([z.y_m for z in m.no_fly_zones])
+    zr = np.array([z.radius_m + r_uav + margin_m for z in m.no_fly_zones])
+    sx = np.array([st.x_m for st in m.base_stations])
+    sy = np.array([st.y_m for st in m.base_stations])
+    sr = np.array([st.coverage_radius_m for st in m.base_stations])
+    wx, wy = request.wind.components_m_s
+    v = request.vehicle.airspeed_m_s
+    best: dict[tuple[int, int], Entry] = {}
+    for k, th in enumerate(THETA):
+        vg = math.hypot(v * math.cos(th) + wx, v * math.sin(th) + wy)  # ≈ straight ground speed
+        for side in (1, -1):
+            flown = _fly(request, s0, float(th), side, roll_lag_s)
+            if flown is None:
+                continue
+            x, y, _end = flown
+            # the straight continuations and the snap legs, sampled every 1 m
+            for j in range(STRAIGHT_STEPS + 1):
+                ex = float(x[-1]) + j * h * math.cos(th)
+                ey = float(y[-1]) + j * h * math.sin(th)
+                node = lat.index(ex, ey)
+                gx, gy = lat.xy(node)
+                nx_, ny_ = float(gx), float(gy)
+                if not bool(lat.node_free[node]):
+                    continue
+                straight = j * h
+                snap = math.hypot(nx_ - ex, ny_ - ey)
+                n_s = max(2, math.ceil(straight + snap) + 1)
+                f = np.linspace(0.0, 1.0, n_s)
+                lx = np.concatenate([x[-1] + f * j * h * math.cos(th), ex + f * (nx_ - ex)])
+                ly = np.concatenate([y[-1] + f * j * h * math.sin(th), ey + f * (ny_ - ey)])
+                px, py = np.concatenate([x, lx]), np.concatenate([y, ly])
+                if not _clear(px, py, zx, zy, zr, b.x_min_m, b.x_max_m, b.y_min_m, b.y_max_m):
+                    continue
+                t_fly = (x.size - 1) * STEP_S
+                t_leg = (straight + snap) / max(vg, 1.0)
+                cov_fly = _covered(x, y, sx, sy, sr)
+                cov_leg = _covered(lx, ly, sx, sy, sr)
+                out = (float(np.sum(~cov_fly[1:])) * STEP_S
+                       + float(np.mean(~cov_leg)) * t_leg)
+                cov_all = np.concatenate([cov_fly, cov_leg])
+                t_all = np.concatenate([np.full(x.size, STEP_S),
+                                        np.full(lx.size, t_leg / max(lx.size, 1))])
+                last_cov = np.flatnonzero(cov_all)
+                trailing = float(t_all[(last_cov[-1] + 1 if last_cov.size else 0):].sum())
+                e = Entry(node * NK + k, t_fly + t_leg, out, trailing,
+                          _turn(request, s0, float(th), side), px, py)
+                key = (k, side)
+                if key not in best or e.time_s < best[key].time_s:
+                    best[key] = e
+    return list(best.values())
+
+
+def _turn(request: MissionRequest, s: LateralState, theta: float, side: int) -> float:
+    v = request.vehicle.airspeed_m_s
+    wx, wy = request.wind.components_m_s
+    rem = (side * (theta - _track(s, v, wx, wy))) % (2 * math.pi)
+    return 0.0 if rem > 2 * math.pi - SETTLE_RAD else rem
+
+
+def _clear(px: Array, py: Array, zx: Array, zy: Array, zr: Array, x0: float, x1: float,
+           y0: float, y1: float) -> bool:
+    a = AREA_MARGIN_M
+    if (px.min() < x0 + a or px.max() > x1 - a or py.min() < y0 + a or py.max() > y1 - a):
+        return False
+    if zx.size == 0:
+        return True
+    near = ((zx > px.min() - zr) & (zx < px.max() + zr) & (zy > py.min() - zr)
+            & (zy < py.max() + zr))
+    if not near.any():
+        return True
+    d2 = (px[:, None] - zx[near]) ** 2 + (py[:, None] - zy[near]) ** 2
+    return bool(np.all(d2 >= zr[near] ** 2))
+
+
+def _covered(px: Array, py: Array, sx: Array, sy: Array, sr: Array) -> NDArray[np.bool_]:
+    if sx.size == 0:
+        return np.zeros(px.size, dtype=bool)
+    d2 = (px[:, None] - sx) ** 2 + (py[:, None] - sy) ** 2
+    return np.asarray(np.any(d2 <= sr**2, axis=1))
+
+
+def entry_matrix(graph: csr_matrix, entries: list[Entry], w_time: float, w_outage: float
+                 ) -> csr_matrix:
+    """``graph`` (n × n) with one more state, index n: a virtual source with an edge to each
+    entry's state, priced W_o1 · time + W_o2 · outage."""
+    n = graph.shape[0]
+    cost = np.array([w_time * e.time_s + w_outage * e.outage_s + 1e-9 for e in entries])
+    cols = np.array([e.state for e in entries], dtype=np.int64)
+    row = csr_matrix((cost, (np.zeros(cols.size, dtype=np.int64), cols)), shape=(1, n))
+    top = hstack([graph, csr_matrix((n, 1))])
+    bottom = hstack([row, csr_matrix((1, 1))])
+    return csr_matrix(vstack([top, bottom]).tocsr())
+
+
+__all__ = ["Entry", "entry_matrix", "start_entries"]

@@ -1,0 +1,109 @@
+"""Flown entries from the exact start pose into the heading lattice (planners/start_fan.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from planners.ahp import resolve_weights
+from planners.heading_lattice import NK, THETA, HeadingLattice, build_heading_lattice
+from planners.start_fan import AREA_MARGIN_M, start_entries
+from planners.trajectory.planner import flyable_field
+from schemas.mission import MissionRequest
+
+MARGIN_M = 2.0
+
+
+def _mission(heading_deg: float, x_m: float = -300.0, y_m: float = 0.0,
+             zones: list[dict[str, float]] | None = None) -> MissionRequest:
+    return MissionRequest.model_validate({
+        "mission_id": "fan", "vehicle_id": "uav1",
+        "start": {"x_m": x_m, "y_m": y_m, "heading_deg": heading_deg},
+        "target": {"x_m": 300.0, "y_m": 0.0},
+        "map": {"bounds": {"x_min_m": -500.0, "x_max_m": 500.0, "y_min_m": -500.0,
+                           "y_max_m": 500.0},
+                "origin": {"lat_deg": 39.75, "lon_deg": 30.48, "alt_m": 800.0},
+                "base_stations": [{"id": "bs0", "x_m": 0.0, "y_m": 0.0,
+                                   "coverage_radius_m": 150.0}],
+                "no_fly_zones": [{"id": f"z{i}", **z} for i, z in enumerate(zones or [])]},
+    })
+
+
+def _lattice(req: MissionRequest) -> HeadingLattice:
+    return build_heading_lattice(req, spacing_m=10.0, margin_m=MARGIN_M, bank_fraction=1.0)
+
+
+def test_each_entry_starts_at_the_pose_and_ends_on_its_node() -> None:
+    req = _mission(8.0)
+    lat = _lattice(req)
+    entries = start_entries(req, lat, MARGIN_M)
+    assert len(entries) > 8
+    for e in entries:
+        assert (e.x_m[0], e.y_m[0]) == (req.start.x_m, req.start.y_m)
+        nx, ny = lat.xy(e.state // NK)
+        assert math.hypot(e.x_m[-1] - float(nx), e.y_m[-1] - float(ny)) < 1e-9
+        length = float(np.sum(np.hypot(np.diff(e.x_m), np.diff(e.y_m))))
+        assert e.time_s >= 0.99 * length / req.vehicle.airspeed_m_s
+        assert 0.0 <= e.outage_s <= e.time_s + 1e-9
+
+
+def test_a_heading_off_the_lattice_direction_pays_for_its_turn() -> None:
+    """Two starts whose nearest lattice direction is the same (east): the one 10° off turns
+    onto it, the aligned one does not; the nearest-state entry priced them alike."""
+    east = int(np.argmin(np.abs(THETA)))
+    costs = []
+    for heading in (0.0, 10.0):
+        req = _mission(heading)
+        on_east = [e for e in start_entries(req, _lattice(req), MARGIN_M)
+                   if e.state % NK == east]
+        best = min(on_east, key=lambda e: e.turn_rad)
+        costs.append((best.turn_rad, best))
+    assert costs[0][0] < math.radians(1.0)
+    assert costs[1][0] > math.radians(9.0)
+    # the turned entry ends north of the aligned one's line: it drifted left while turning
+    assert float(np.max(costs[1][1].y_m)) > float(np.max(costs[0][1].y_m)) + 1.0
+
+
+def test_no_entry_crosses_a_zone_just_ahead() -> None:
+    zone = {"x_m": -240.0, "y_m": 0.0, "radius_m": 25.0}
+    req = _mission(0.0, zones=[zone])
+    entries = start_entries(req, _lattice(req), MARGIN_M)
+    assert entries
+    need = zone["radius_m"] + req.vehicle.safety_radius_m + MARGIN_M
+    for e in entries:
+        d = np.hypot(e.x_m - zone["x_m"], e.y_m - zone["y_m"])
+        assert float(d.min()) >= need - 1e-9
+
+
+@given(x=st.floats(-480.0, 480.0), y=st.floats(-480.0, 480.0),
+       heading=st.floats(-180.0, 180.0))
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_every_entry_stays_inside_the_area_and_out_of_the_zones(x: float, y: float,
+                                                                heading: float) -> None:
+    zones = [{"x_m": -100.0, "y_m": 150.0, "radius_m": 60.0},
+             {"x_m": 200.0, "y_m": -200.0, "radius_m": 40.0}]
+    req = _mission(heading, x, y, zones)
+    b = req.map.bounds
+    for e in start_entries(req, _lattice(req), MARGIN_M):
+        assert e.x_m.min() >= b.x_min_m + AREA_MARGIN_M - 1e-9
+        assert e.x_m.max() <= b.x_max_m - AREA_MARGIN_M + 1e-9
+        assert e.y_m.min() >= b.y_min_m + AREA_MARGIN_M - 1e-9
+        assert e.y_m.max() <= b.y_max_m - AREA_MARGIN_M + 1e-9
+        for z in zones:
+            need = z["radius_m"] + req.vehicle.safety_radius_m + MARGIN_M
+            assert float(np.hypot(e.x_m - z["x_m"], e.y_m - z["y_m"]).min()) >= need - 1e-9
+
+
+def test_the_route_via_the_entries_runs_from_the_pose_to_the_target() -> None:
+    req = _mission(180.0)  # heading straight away from the target
+    field = flyable_field(req, resolve_weights(req))
+    entries = start_entries(req, field.lattice, 2.0)
+    route = field.route_via(entries)
+    assert route is not None
+    x, y = route
+    assert (x[0], y[0]) == (req.start.x_m, req.start.y_m)
+    t = req.target
+    assert math.hypot(x[-1] - t.x_m, y[-1] - t.y_m) <= req.planner.arrival_radius_m + 10.0
