@@ -257,6 +257,10 @@ def random_mission(seed: int) -> Drawn:
 
 
 # -- the reference ---------------------------------------------------------------------------
+ENTRY_MARGIN_M = 0.3
+"""The start entries keep this beyond r_zone + r_uav (the plan check's zone margin): the flight
+is judged against what the planner may fly there, not against the lattice's 2 m corridor."""
+
 @dataclass(frozen=True)
 class Reference:
     """The flight's reference: objective, its flight and disconnection time, which source, and
@@ -297,7 +301,7 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
     flyable route from the start state."""
     w = resolve_weights(request)
     lat, start, goals, extra = flyable_start(request, spacing_m, margin_m)
-    entries = start_entries(request, lat, margin_m)
+    entries = start_entries(request, lat, ENTRY_MARGIN_M)
     bound = request.planner.max_outage_s
     track0 = ground_track(math.radians(request.start.heading_deg),
                           request.vehicle.airspeed_m_s, *request.wind.components_m_s)
@@ -319,15 +323,21 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
                       "lattice", entry.turn_rad + _state_turning(nodes, THETA[nodes[0] % NK])))
         if bound is not None:
             break
-    # the least-time flight from the lattice's shortest route
-    route = _from_start(lat, start, extra, track0, entries, goals, 1.0, 1e-4)
-    ls = None
-    if route is not None:
+    # the least-time flight from the lattice's shortest route, via the entries and from the
+    # nearest start state: each solve keeps its guess's side of every zone (a local optimum),
+    # and each is a flight of the vehicle model from the true start
+    found = False
+    for ents in ((entries, []) if entries else ([],)):
+        route = _from_start(lat, start, extra, track0, ents, goals, 1.0, 1e-4)
+        if route is None:
+            continue
         nodes, entry = route
         px, py = lat.xy(np.asarray(nodes) // NK)
         ls = fly_min_time(request, px, py, route_figures(lat, nodes).flight_time_s
                           + entry.time_s)
-    if ls is not None:
+        if ls is None:
+            continue
+        found = True
         m = ls.metrics
         if bound is None or m.longest_outage_s <= bound:
             cands.append((objective(w, m.flight_time_s, m.disconnection_time_s),
@@ -339,7 +349,7 @@ def reference(request: MissionRequest, *, spacing_m: float = 10.0, margin_m: flo
         return Reference(free.objective_s, free.flight_time_s, free.disconnection_time_s,
                          free.source, free.turning_rad, free.least_time_found, False)
     best = min(cands, key=lambda c: c[0])
-    return Reference(best[0], best[1], best[2], best[3], best[4], ls is not None,
+    return Reference(best[0], best[1], best[2], best[3], best[4], found,
                      None if bound is None else True)
 
 

@@ -49,6 +49,9 @@ STRAIGHT_STEPS = 3
 """After settling, an entry may fly straight up to this many node spacings before it snaps to
 its node (the one with the shortest snap is kept per direction and side)."""
 AREA_MARGIN_M = 1.0
+AHEAD_S = (0.0, 0.5, 1.0, 2.0)
+"""An entry flies wings level for each of these times before it turns: the turn begun at once
+and the turn begun later pass a zone beside the start on different sides."""
 ROLL_LAG_S: float | None = 0.05
 """The entries' roll time constant (s): one RK4 step, i.e. they bank at once like the lattice's
 arcs (None: the vehicle's τ)."""
@@ -78,20 +81,25 @@ def _wrap(a: float) -> float:
 
 
 def _fly(request: MissionRequest, s: LateralState, theta: float, side: int,
-         roll_lag_s: float | None) -> tuple[Array, Array, float] | None:
-    """The entry's samples (x, y every STEP_S, the start included) and its end track, turning
-    to ``side`` (+1 left) until the track settles on ``theta``; None if it turns too far."""
+         roll_lag_s: float | None, ahead_s: float = 0.0) -> tuple[Array, Array, float] | None:
+    """The entry's samples (x, y every STEP_S, the start included) and its end track: wings
+    level for ``ahead_s``, then turning to ``side`` (+1 left) until the track settles on
+    ``theta``; None if it turns too far."""
     veh = lateral_params(request)
     p = LateralParams(veh.airspeed_m_s, roll_lag_s if roll_lag_s is not None
                       else veh.roll_time_constant_s, veh.bank_limit_rad)
     wx, wy = request.wind.components_m_s
     v = p.airspeed_m_s
+    xs, ys = [s.x_m], [s.y_m]
+    for _ in range(round(ahead_s / STEP_S)):
+        s = rk4_step(s, 0.0, STEP_S, p, wx, wy)
+        xs.append(s.x_m)
+        ys.append(s.y_m)
     remaining = (side * (theta - _track(s, v, wx, wy))) % (2 * math.pi)
     if remaining > 2 * math.pi - SETTLE_RAD:
         remaining = 0.0  # already on θ_k
     if remaining > MAX_TURN_RAD:
         return None
-    xs, ys = [s.x_m], [s.y_m]
     last = _track(s, v, wx, wy)
     turned = 0.0
     for _ in range(int(60.0 / STEP_S)):
@@ -113,11 +121,11 @@ def _fly(request: MissionRequest, s: LateralState, theta: float, side: int,
 
 
 def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
-                  roll_lag_s: float | None = ROLL_LAG_S, pose: LateralState | None = None
-                  ) -> list[Entry]:
+                  roll_lag_s: float | None = ROLL_LAG_S, pose: LateralState | None = None,
+                  ahead_s: tuple[float, ...] = AHEAD_S) -> list[Entry]:
     """The flown entries into the heading lattice ``lat`` from ``pose`` (the request's start
-    pose by default; module docstring); ``margin_m`` is the lattice's clearance beyond
-    r_zone + r_uav."""
+    pose by default; module docstring), wings level for each of ``ahead_s`` before the turn;
+    ``margin_m`` is the clearance they keep beyond r_zone + r_uav."""
     s0 = pose if pose is not None else start_state(request.start)
     h = lat.h
     m = request.map
@@ -131,11 +139,11 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
     sr = np.array([st.coverage_radius_m for st in m.base_stations])
     wx, wy = request.wind.components_m_s
     v = request.vehicle.airspeed_m_s
-    best: dict[tuple[int, int], Entry] = {}
+    best: dict[tuple[int, int, float], Entry] = {}
     for k, th in enumerate(THETA):
         vg = math.hypot(v * math.cos(th) + wx, v * math.sin(th) + wy)  # ≈ straight ground speed
-        for side in (1, -1):
-            flown = _fly(request, s0, float(th), side, roll_lag_s)
+        for side, ahead in ((side, ahead) for side in (1, -1) for ahead in ahead_s):
+            flown = _fly(request, s0, float(th), side, roll_lag_s, ahead)
             if flown is None:
                 continue
             x, y, _end = flown
@@ -170,7 +178,7 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
                 trailing = float(t_all[(last_cov[-1] + 1 if last_cov.size else 0):].sum())
                 e = Entry(node * NK + k, t_fly + t_leg, out, trailing,
                           _turn(request, s0, float(th), side), px, py)
-                key = (k, side)
+                key = (k, side, ahead)
                 if key not in best or e.time_s < best[key].time_s:
                     best[key] = e
     return list(best.values())

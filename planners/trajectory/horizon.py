@@ -220,6 +220,12 @@ class SkytetherHorizon:
         self._z, self._lam_g, self._lam_x, self._t0 = z, lg, lx, t_s
         return res
 
+    def _entry_route(self, x0: Array) -> tuple[Array, Array] | None:
+        """The route from the pose ``x0`` via the cheapest flown entry into the lattice."""
+        return self.field.route_via(start_entries(
+            self.request, self.field.lattice, self.options.guidance.heading_margin_m,
+            pose=LateralState(*map(float, x0)), ahead_s=(0.0,)))
+
     def _route_due(self, x0: Array) -> bool:
         r = self.options.route
         if not r.enabled or (self.solves - 1) % r.every:
@@ -237,9 +243,7 @@ class SkytetherHorizon:
         wind = self.request.wind.components_m_s
         if self.solves == 1:
             # the first: from the pose itself, over the flown entries into the lattice
-            route = self.field.route_via(start_entries(
-                self.request, self.field.lattice, self.options.guidance.heading_margin_m,
-                pose=LateralState(*map(float, x0))))
+            route = self._entry_route(x0)
         else:
             route = self.field.route_from(float(x0[0]), float(x0[1]),
                                           ground_track(float(x0[2]), nlp.v, *wind))
