@@ -9,8 +9,9 @@ the paper's three weight steps or an AHP judgment, and a ``max_outage_s`` bound 
 
 Each flight is judged against its own reference: the flyable envelope's objective at the
 flight's weights, J_ref = min(J of the heading lattice's optimal route at those weights (full
-bank, planners/heading_lattice.py), J of the continuous least-time flight (planners/min_time.py)),
-with J = W_o1 · flight time + W_o2 · disconnection time (eq. 37, in seconds). Under
+bank, planners/heading_lattice.py) entered by a flown turn from the exact start pose
+(planners/start_fan.py), J of the continuous least-time flight (planners/min_time.py)), with
+J = W_o1 · flight time + W_o2 · disconnection time (eq. 37, in seconds). Under
 ``max_outage_s`` only references that meet the bound count. The heading history gives the
 loop test: the flight's total turning beyond its reference route's, in full circles.
 

@@ -129,7 +129,10 @@ def test_windy_turns_are_wider_downwind():
 def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight_through():
     """Seed 15, 10 m/s at 60°, Step 1: with the point-mass cost-to-go and the local heading
     term the planner looped mid-route (85–228 s of flight where the flyable envelope's shortest
-    path is ~39 s); pricing the heading with the lattice's excess it arrives without a loop."""
+    path is ~39 s); pricing the heading with the lattice's excess it arrives without a loop
+    (judged as the robustness benchmark judges: turning beyond the reference route's) and
+    within 15 % of its reference objective."""
+    from planners.robustness import GAP_GOAL, judge, reference
     from planners.scenarios import default_mission
     from planners.trajectory.offline import fly_offline
     from services.cli.plan_cmd import PAPER_WIND, STEPS, _with
@@ -140,10 +143,10 @@ def test_a_windy_mission_that_looped_on_the_heading_free_guidance_flies_straight
     m = run.metrics
     shortest = flyable_envelope(req, n_weights=3).shortest_flight_s
     assert m.reached and m.nfz_incursions == 0
-    assert m.flight_time_s < 1.3 * shortest
-    # no loop: the heading never turns through more than a half turn in total beyond the route's
-    turned = float(np.abs(np.diff(np.unwrap(run.psi))).sum())
-    assert turned < 2.5 * math.pi
+    assert m.flight_time_s < 2.0 * shortest  # the loops flew 85 s and more
+    j = judge(req, m, run.psi, run.t, reference(req))
+    assert not j.failures, j.failures
+    assert j.gap <= GAP_GOAL and j.turn_excess_rad < 2 * math.pi, (j.gap, j.turn_excess_rad)
 
 
 def fly_sweep_case(seed: int, step: int, windy: bool, wind: WindSpec | None = None):
