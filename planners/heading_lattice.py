@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,9 +51,6 @@ from planners.guidance import (
 )
 from planners.guidance import RASTER_M as _RASTER_M
 from planners.min_time import MinTimeFlight, fly_min_time
-
-if TYPE_CHECKING:
-    from planners.start_fan import Entry
 from schemas.common import STANDARD_GRAVITY_M_S2
 from schemas.mission import MissionRequest, ObjectiveWeights
 
@@ -80,6 +77,21 @@ EXCESS_SMOOTH_NODES = 5
 direction) before the NLP's coarse knots sample it: single-state lattice artefacts (a state
 whose few primitives all run into a zone) are not the broad penalty H is for."""
 """V is resampled to this many uniform track directions for the NLP's periodic spline."""
+
+
+class FlownEntry(Protocol):
+    """A flown way into a lattice state (planners/start_fan.py ``Entry``)."""
+
+    @property
+    def state(self) -> int: ...
+    @property
+    def time_s(self) -> float: ...
+    @property
+    def outage_s(self) -> float: ...
+    @property
+    def x_m(self) -> NDArray[np.float64]: ...
+    @property
+    def y_m(self) -> NDArray[np.float64]: ...
 
 
 def ground_track(psi_rad: float, airspeed: float, wind_x: float, wind_y: float) -> float:
@@ -387,7 +399,7 @@ class HeadingField:
                 return np.concatenate([[x_m], px]), np.concatenate([[y_m], py])
         return None
 
-    def route_via(self, entries: list[Entry]) -> tuple[Array, Array] | None:
+    def route_via(self, entries: Sequence[FlownEntry]) -> tuple[Array, Array] | None:
         """The cheapest flown entry (planners/start_fan.py) plus V at its state, and the route:
         the entry's path, then the lattice route on from its node; None if no entry has a
         flyable way on."""

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from planners.scenarios import default_mission
 from schemas import MissionStatus, Plan, PlannerLoad, Telemetry
 from services.bus import keys
 from services.bus.codec import decode, payload_bytes
@@ -206,7 +207,9 @@ def test_a_joining_planner_copies_the_missions_in_flight_and_succeeds_their_owne
     session = open_client(router_endpoint)
     try:
         bus = Bus(session)
-        req = quick_mission("joined", "uav-j")
+        # the whole default mission (~61 s, ~30 s at ×2): under load the late planner's start
+        # and warm copy can take longer than a short mission lasts
+        req = default_mission(mission_id="joined", vehicle_id="uav-j")
         assert submit_request(session, req).planner_id == "p0"
         bus.wait_state("joined", {"flying"}, 60)
         late = planner(services, tmp_path, router_endpoint, "p1")  # it missed the submission
@@ -216,6 +219,8 @@ def test_a_joining_planner_copies_the_missions_in_flight_and_succeeds_their_owne
         while "warm copy of mission joined ready" not in late.log():  # its successor's NLP
             assert time.monotonic() < deadline, late.log()
             time.sleep(0.05)
+        ended = {"completed", "failed", "aborted"}
+        assert not ended & set(bus.states("joined")), "the mission ended before the kill"
         killed = time.monotonic()
         first.kill(signal.SIGKILL)
         with bus.lock:
