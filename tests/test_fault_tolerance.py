@@ -72,13 +72,16 @@ class Recorder:
             time.sleep(0.05)
         raise TimeoutError(f"{mid}: {self.states(mid)}")
 
-    def wait_warm_copy(self, planner_id: str, timeout_s: float) -> None:
-        """Until ``planner_id`` says it holds a built warm copy of some other planner's mission."""
+    def wait_warm_copy(self, planner_id: str, mid: str, timeout_s: float) -> None:
+        """Until ``planner_id`` says it holds a built warm copy of some other planner's mission
+        (fails at once if mission ``mid`` has ended: there is nothing left to take over)."""
         deadline = time.monotonic() + timeout_s
         while True:
             with self.lock:
                 if any(m.planner_id == planner_id and m.warm_copies > 0 for _, m in self.loads):
                     return
+            ended = {"completed", "failed", "aborted"} & set(self.states(mid))
+            assert not ended, f"{mid} ended before {planner_id} built its warm copy"
             assert time.monotonic() < deadline, f"{planner_id} built no warm copy"
             time.sleep(0.05)
 
@@ -98,7 +101,9 @@ def test_killed_planner_is_replaced_within_a_second(
         )
         for name in ("pa", "pb")
     }
-    start_vehicle(services, tmp_path, router_endpoint, speed=2, model="gtm")
+    # in real time: under load the successor's warm copy, built at low OS priority, can take
+    # longer than the mission's 30 s of wall time at ×2
+    start_vehicle(services, tmp_path, router_endpoint, speed=1, model="gtm")
     session = open_client(router_endpoint)
     try:
         rec = Recorder(session)
@@ -109,7 +114,7 @@ def test_killed_planner_is_replaced_within_a_second(
         rec.wait_state("failover", "flying", 60)
         time.sleep(3.0)
         other = next(n for n in planners if n != owner)
-        rec.wait_warm_copy(other, 120)  # the claim is for a successor holding its warm copy
+        rec.wait_warm_copy(other, "failover", 120)  # the claim is for a successor with its copy
         killed_at = time.monotonic()
         planners[owner].kill(signal.SIGKILL)
         deadline = killed_at + 10
