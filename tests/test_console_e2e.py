@@ -260,6 +260,10 @@ def test_abort_from_the_page(stack: dict[str, Any], browser: Any, tmp_path: Path
 
 # -- the Foxglove bridge ---------------------------------------------------------------------
 
+RESUBSCRIBE_S = 5.0
+"""A wanted Foxglove channel silent this long after its subscription is subscribed again."""
+
+
 async def _foxglove_session(url: str, mission_id: str, vehicle_id: str) -> dict[str, list[Any]]:
     """Speak the Foxglove WebSocket protocol: read the advertised channels, subscribe to the
     mission's map, plan path and the vehicle's location, collect decoded messages."""
@@ -277,22 +281,38 @@ async def _foxglove_session(url: str, mission_id: str, vehicle_id: str) -> dict[
             ("plan", f"foxglove/missions/{mission_id}/plan_path"))}
         # the first plan waits for its planner's build: tens of seconds on a loaded machine
         deadline = time.monotonic() + 90
+        asked: dict[int, float] = {}  # channel id → when last subscribed
         while time.monotonic() < deadline and not all(len(v) >= 2 or (k == "map" and v)
                                                       for k, v in got.items()):
+            # a subscription sent just after the advertisement can reach the server before the
+            # channel is registered for this client ("unknown channel", dropped): ask again
+            # for a wanted channel that stays silent, as a client that retries would
+            now = time.monotonic()
+            again = [cid for cid, at in asked.items() if now - at > RESUBSCRIBE_S
+                     and not got[wanted[channels[cid]["topic"]]]]
+            if again:
+                new = []
+                for cid in again:
+                    sid = len(subs) + 1
+                    subs[sid] = channels[cid]["topic"]
+                    new.append({"id": sid, "channelId": cid})
+                    asked[cid] = now
+                await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": new}))
             try:
-                msg = await ws.receive(timeout=deadline - time.monotonic())
+                msg = await ws.receive(timeout=min(1.0, deadline - time.monotonic()))
             except TimeoutError:
-                break  # the caller says which stream stayed empty
+                continue  # after the deadline the caller says which stream stayed empty
             if msg.type == aiohttp.WSMsgType.TEXT:
                 doc = json.loads(msg.data)
                 if doc["op"] == "advertise":
                     new = []
                     for ch in doc["channels"]:
                         channels[ch["id"]] = ch
-                        if ch["topic"] in wanted and ch["id"] not in subs.values():
+                        if ch["topic"] in wanted and ch["id"] not in asked:
                             sid = len(subs) + 1
                             subs[sid] = ch["topic"]
                             new.append({"id": sid, "channelId": ch["id"]})
+                            asked[ch["id"]] = time.monotonic()
                     if new:
                         await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": new}))
             elif msg.type == aiohttp.WSMsgType.BINARY:
