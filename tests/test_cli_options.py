@@ -50,7 +50,8 @@ BUS = ("--connect", ENDPOINTS, "--instance", "svc-7")
 
 def _planner(cfg: Any) -> dict[str, Any]:
     return {"workers": cfg.pool.workers == 3 and cfg.admission.workers == 3,
-            "max_workers": cfg.pool.max_workers == 9, "capacity": cfg.admission.capacity() == 1.7,
+            "max_workers": cfg.pool.max_workers == 9, "build_nice": cfg.pool.build_nice == 3,
+            "capacity": cfg.admission.capacity() == 1.7,
             "utilisation": cfg.admission.utilisation == 0.4,
             "speed_prior": cfg.admission.speed_prior == 4.0,
             "max_missions": cfg.admission.max_missions == 12,
@@ -58,7 +59,8 @@ def _planner(cfg: Any) -> dict[str, Any]:
 
 
 CASES: dict[str, tuple[tuple[str, ...], Any]] = {
-    "planner": (("--workers", "3", "--max-workers", "9", "--capacity", "1.7", "--utilisation",
+    "planner": (("--workers", "3", "--max-workers", "9", "--build-nice", "3", "--capacity", "1.7",
+                 "--utilisation",
                  "0.4", "--speed-prior", "4", "--max-missions", "12", "--placement", "primary",
                  "--epsilon", "0.5"), _planner),
     "vehicle": (("--speed", "3.5", "--model", "kinematic", "--controller", "lqr"),

@@ -95,15 +95,16 @@ class Recorder:
 def test_killed_planner_is_replaced_within_a_second(
     tmp_path: Path, router_endpoint: str, services: list[ServiceProcess]
 ) -> None:
+    # builds as nice as the solves: under the suite's load a warm copy built 10 nicer (the
+    # default, to leave flying missions their CPU) took longer than the mission lasts
     planners = {
         name: start(
-            services, tmp_path, "serve", "planner", "--connect", router_endpoint, "--instance", name
+            services, tmp_path, "serve", "planner", "--connect", router_endpoint, "--instance",
+            name, "--build-nice", "0"
         )
         for name in ("pa", "pb")
     }
-    # in real time: under load the successor's warm copy, built at low OS priority, can take
-    # longer than the mission's 30 s of wall time at ×2
-    start_vehicle(services, tmp_path, router_endpoint, speed=1, model="gtm")
+    start_vehicle(services, tmp_path, router_endpoint, speed=2, model="gtm")
     session = open_client(router_endpoint)
     try:
         rec = Recorder(session)

@@ -70,7 +70,10 @@ def planner_config(args: argparse.Namespace) -> PlannerConfig:
     if args.utilisation is not None:
         admission = dataclasses.replace(admission, utilisation=args.utilisation)
     placement = PlacementSettings(balance=args.placement == "balanced", epsilon=args.epsilon)
-    return PlannerConfig(pool=PoolSettings(workers=args.workers, max_workers=args.max_workers),
+    if not 0 <= args.build_nice <= 19:
+        raise CliError("--build-nice: between 0 and 19")
+    return PlannerConfig(pool=PoolSettings(workers=args.workers, max_workers=args.max_workers,
+                                           build_nice=args.build_nice),
                          admission=admission, placement=placement)
 
 
@@ -300,6 +303,9 @@ def register(sub: Any) -> None:
     p = _service_parser(services, "planner",
                         "the planner: trajectory NLP with receding-horizon replanning")
     p.add_argument("--workers", type=int, default=2, help="solver worker processes (default 2)")
+    p.add_argument("--build-nice", type=int, default=10,
+                   help="builds (warm copies included) and worker start-up run this much nicer "
+                        "than the solves, 0-19 (default 10)")
     p.add_argument("--max-workers", type=int, default=None,
                    help="most worker processes, the extra ones taking new maps' builds "
                         "(default --workers + 3)")

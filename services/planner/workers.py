@@ -45,7 +45,9 @@ HOUSEKEEPING_SLACK_S = 5.0
 
 LOW_PRIORITY_NICE = 10
 """Builds and a worker's start-up (imports) run in a thread this much nicer than the process:
-they take the CPU the solves of flying missions, in other workers, leave."""
+they take the CPU the solves of flying missions, in other workers, leave (``PoolSettings``)."""
+_NICE = [LOW_PRIORITY_NICE]
+"""This worker process's build niceness, as its pool's settings gave it at start (``_warm``)."""
 
 
 def _low_priority(fn: Callable[..., Any], *args: Any) -> Any:
@@ -57,7 +59,7 @@ def _low_priority(fn: Callable[..., Any], *args: Any) -> Any:
     def run() -> None:
         try:
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
-                           min(19, os.getpriority(os.PRIO_PROCESS, 0) + LOW_PRIORITY_NICE))
+                           min(19, os.getpriority(os.PRIO_PROCESS, 0) + _NICE[0]))
         except (OSError, AttributeError):
             pass  # not on Linux: the same priority
         try:
@@ -80,11 +82,12 @@ def _imports() -> None:
     import planners.trajectory.planner  # noqa: F401
 
 
-def _warm() -> int:
+def _warm(nice: int = LOW_PRIORITY_NICE) -> int:
     import logging
 
     from services.gcwatch import watch_gc
 
+    _NICE[0] = nice
     _low_priority(_imports)
     logging.basicConfig(level=logging.INFO,
                         format="%(asctime)s worker %(process)d %(levelname)s %(message)s")
@@ -174,6 +177,8 @@ class PoolSettings:
     """Most workers at once (None: ``workers + spares + 2``)."""
     retire_idle_s: float = 30.0
     """An extra worker with no mission for this long stops."""
+    build_nice: int = LOW_PRIORITY_NICE
+    """Builds and a worker's start-up run this much nicer than the solves (0: as nice)."""
 
     @property
     def limit(self) -> int:
@@ -192,10 +197,10 @@ class _Job:
 
 
 class _Worker:
-    def __init__(self, index: int, ctx: Any) -> None:
+    def __init__(self, index: int, ctx: Any, nice: int) -> None:
         self.index = index
         self.executor = ProcessPoolExecutor(max_workers=1, mp_context=ctx)
-        self.ready: Future[int] = self.executor.submit(_warm)
+        self.ready: Future[int] = self.executor.submit(_warm, nice)
         self.pending: list[_Job] = []
         self.running: _Job | None = None
         self.missions: set[str] = set()
@@ -221,7 +226,7 @@ class SolverPool:
         self._lock = threading.RLock()
         self._seq = itertools.count()
         n = self.settings.workers + self.settings.spares
-        self._workers = [_Worker(i, self._ctx) for i in range(n)]
+        self._workers = [_Worker(i, self._ctx, self.settings.build_nice) for i in range(n)]
         self._next_index = n
         self._assigned: dict[str, _Worker] = {}
         self._load_of = load_of or (lambda _mid: 0.0)
@@ -297,7 +302,7 @@ class SolverPool:
         elif idle:
             w = min(idle, key=lambda w: (not w.ready.done(), w.index))
         elif len(self._workers) < self.settings.limit:
-            w = _Worker(self._next_index, self._ctx)
+            w = _Worker(self._next_index, self._ctx, self.settings.build_nice)
             self._next_index += 1
             self._workers.append(w)
             self.counters["spawned"] += 1
@@ -425,7 +430,7 @@ class SolverPool:
         except Exception:
             pass
         w.executor = ProcessPoolExecutor(max_workers=1, mp_context=self._ctx)
-        w.ready = w.executor.submit(_warm)
+        w.ready = w.executor.submit(_warm, self.settings.build_nice)
         w.keys.clear()
         self.counters["replaced"] += 1
 
