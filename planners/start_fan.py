@@ -32,7 +32,8 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix, hstack, vstack
 
 from planners.escape import lateral_params
-from planners.heading_lattice import NK, THETA, HeadingLattice
+from planners.heading_lattice import NK, THETA, HeadingLattice, ground_track
+from planners.metrics import covered
 from schemas.common import STANDARD_GRAVITY_M_S2 as G
 from schemas.mission import MissionRequest
 from simulator.lateral import LateralParams, LateralState, rk4_step, start_state
@@ -52,9 +53,9 @@ AREA_MARGIN_M = 1.0
 AHEAD_S = (0.0, 0.5, 1.0, 2.0)
 """An entry flies wings level for each of these times before it turns: the turn begun at once
 and the turn begun later pass a zone beside the start on different sides."""
-ROLL_LAG_S: float | None = 0.05
+ROLL_LAG_S = 0.05
 """The entries' roll time constant (s): one RK4 step, i.e. they bank at once like the lattice's
-arcs (None: the vehicle's τ)."""
+arcs (the vehicle's τ was measured and rejected: module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -72,35 +73,27 @@ class Entry:
     """The flown path, its node included (empty for an entry that was not flown)."""
 
 
-def _track(s: LateralState, v: float, wx: float, wy: float) -> float:
-    return math.atan2(v * math.sin(s.psi_rad) + wy, v * math.cos(s.psi_rad) + wx)
-
-
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _fly(request: MissionRequest, s: LateralState, theta: float, side: int,
-         roll_lag_s: float | None, ahead_s: float = 0.0) -> tuple[Array, Array, float] | None:
-    """The entry's samples (x, y every STEP_S, the start included) and its end track: wings
-    level for ``ahead_s``, then turning to ``side`` (+1 left) until the track settles on
+def _fly(s: LateralState, theta: float, side: int, p: LateralParams, wx: float, wy: float,
+         ahead_s: float) -> tuple[Array, Array, float] | None:
+    """The entry's samples (x, y every STEP_S, the start included) and the turn it makes (rad):
+    wings level for ``ahead_s``, then turning to ``side`` (+1 left) until the track settles on
     ``theta``; None if it turns too far."""
-    veh = lateral_params(request)
-    p = LateralParams(veh.airspeed_m_s, roll_lag_s if roll_lag_s is not None
-                      else veh.roll_time_constant_s, veh.bank_limit_rad)
-    wx, wy = request.wind.components_m_s
     v = p.airspeed_m_s
     xs, ys = [s.x_m], [s.y_m]
     for _ in range(round(ahead_s / STEP_S)):
         s = rk4_step(s, 0.0, STEP_S, p, wx, wy)
         xs.append(s.x_m)
         ys.append(s.y_m)
-    remaining = (side * (theta - _track(s, v, wx, wy))) % (2 * math.pi)
+    remaining = (side * (theta - ground_track(s.psi_rad, v, wx, wy))) % (2 * math.pi)
     if remaining > 2 * math.pi - SETTLE_RAD:
         remaining = 0.0  # already on θ_k
     if remaining > MAX_TURN_RAD:
         return None
-    last = _track(s, v, wx, wy)
+    last = ground_track(s.psi_rad, v, wx, wy)
     turned = 0.0
     for _ in range(int(60.0 / STEP_S)):
         err = remaining - turned
@@ -110,9 +103,9 @@ def _fly(request: MissionRequest, s: LateralState, theta: float, side: int,
         lead = G * math.tan(abs(s.phi_rad)) * p.roll_time_constant_s / max(vg, 1.0)
         cmd = side * p.bank_limit_rad if err > lead else 0.0
         if err <= SETTLE_RAD and abs(s.phi_rad) < math.radians(1.0):
-            return np.asarray(xs), np.asarray(ys), _track(s, v, wx, wy)
+            return np.asarray(xs), np.asarray(ys), remaining
         s = rk4_step(s, cmd, STEP_S, p, wx, wy)
-        tr = _track(s, v, wx, wy)
+        tr = ground_track(s.psi_rad, v, wx, wy)
         turned += side * _wrap(tr - last)
         last = tr
         xs.append(s.x_m)
@@ -121,8 +114,8 @@ def _fly(request: MissionRequest, s: LateralState, theta: float, side: int,
 
 
 def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
-                  roll_lag_s: float | None = ROLL_LAG_S, pose: LateralState | None = None,
-                  ahead_s: tuple[float, ...] = AHEAD_S) -> list[Entry]:
+                  pose: LateralState | None = None, ahead_s: tuple[float, ...] = AHEAD_S
+                  ) -> list[Entry]:
     """The flown entries into the heading lattice ``lat`` from ``pose`` (the request's start
     pose by default; module docstring), wings level for each of ``ahead_s`` before the turn;
     ``margin_m`` is the clearance they keep beyond r_zone + r_uav."""
@@ -134,19 +127,18 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
     zx = np.array([z.x_m for z in m.no_fly_zones])
     zy = np.array([z.y_m for z in m.no_fly_zones])
     zr = np.array([z.radius_m + r_uav + margin_m for z in m.no_fly_zones])
-    sx = np.array([st.x_m for st in m.base_stations])
-    sy = np.array([st.y_m for st in m.base_stations])
-    sr = np.array([st.coverage_radius_m for st in m.base_stations])
+    veh = lateral_params(request)
+    p = LateralParams(veh.airspeed_m_s, ROLL_LAG_S, veh.bank_limit_rad)
     wx, wy = request.wind.components_m_s
     v = request.vehicle.airspeed_m_s
     best: dict[tuple[int, int, float], Entry] = {}
     for k, th in enumerate(THETA):
         vg = math.hypot(v * math.cos(th) + wx, v * math.sin(th) + wy)  # ≈ straight ground speed
         for side, ahead in ((side, ahead) for side in (1, -1) for ahead in ahead_s):
-            flown = _fly(request, s0, float(th), side, roll_lag_s, ahead)
+            flown = _fly(s0, float(th), side, p, wx, wy, ahead)
             if flown is None:
                 continue
-            x, y, _end = flown
+            x, y, turn = flown
             # the straight continuations and the snap legs, sampled every 1 m
             for j in range(STRAIGHT_STEPS + 1):
                 ex = float(x[-1]) + j * h * math.cos(th)
@@ -167,8 +159,8 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
                     continue
                 t_fly = (x.size - 1) * STEP_S
                 t_leg = (straight + snap) / max(vg, 1.0)
-                cov_fly = _covered(x, y, sx, sy, sr)
-                cov_leg = _covered(lx, ly, sx, sy, sr)
+                cov_fly = covered(x, y, request)
+                cov_leg = covered(lx, ly, request)
                 out = (float(np.sum(~cov_fly[1:])) * STEP_S
                        + float(np.mean(~cov_leg)) * t_leg)
                 cov_all = np.concatenate([cov_fly, cov_leg])
@@ -176,23 +168,18 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
                                         np.full(lx.size, t_leg / max(lx.size, 1))])
                 last_cov = np.flatnonzero(cov_all)
                 trailing = float(t_all[(last_cov[-1] + 1 if last_cov.size else 0):].sum())
-                e = Entry(node * NK + k, t_fly + t_leg, out, trailing,
-                          _turn(request, s0, float(th), side), px, py)
+                e = Entry(node * NK + k, t_fly + t_leg, out, trailing, turn, px, py)
                 key = (k, side, ahead)
                 if key not in best or e.time_s < best[key].time_s:
                     best[key] = e
     return list(best.values())
 
 
-def _turn(request: MissionRequest, s: LateralState, theta: float, side: int) -> float:
-    v = request.vehicle.airspeed_m_s
-    wx, wy = request.wind.components_m_s
-    rem = (side * (theta - _track(s, v, wx, wy))) % (2 * math.pi)
-    return 0.0 if rem > 2 * math.pi - SETTLE_RAD else rem
-
-
 def _clear(px: Array, py: Array, zx: Array, zy: Array, zr: Array, x0: float, x1: float,
            y0: float, y1: float) -> bool:
+    """``planners.trajectory.fallback.zones_clear`` and ``inside_area`` in one pass, with the
+    zones first cut to the path's bounding box: 128 entries a reference on maps of thousands of
+    zones (that loop visits every zone per call)."""
     a = AREA_MARGIN_M
     if (px.min() < x0 + a or px.max() > x1 - a or py.min() < y0 + a or py.max() > y1 - a):
         return False
@@ -204,13 +191,6 @@ def _clear(px: Array, py: Array, zx: Array, zy: Array, zr: Array, x0: float, x1:
         return True
     d2 = (px[:, None] - zx[near]) ** 2 + (py[:, None] - zy[near]) ** 2
     return bool(np.all(d2 >= zr[near] ** 2))
-
-
-def _covered(px: Array, py: Array, sx: Array, sy: Array, sr: Array) -> NDArray[np.bool_]:
-    if sx.size == 0:
-        return np.zeros(px.size, dtype=bool)
-    d2 = (px[:, None] - sx) ** 2 + (py[:, None] - sy) ** 2
-    return np.asarray(np.any(d2 <= sr**2, axis=1))
 
 
 def entry_matrix(graph: csr_matrix, entries: list[Entry], w_time: float, w_outage: float
