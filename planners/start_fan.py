@@ -196,10 +196,15 @@ def _clear(px: Array, py: Array, zx: Array, zy: Array, zr: Array, x0: float, x1:
 def entry_matrix(graph: csr_matrix, entries: list[Entry], w_time: float, w_outage: float
                  ) -> csr_matrix:
     """``graph`` (n × n) with one more state, index n: a virtual source with an edge to each
-    entry's state, priced W_o1 · time + W_o2 · outage."""
+    entry's state, priced W_o1 · time + W_o2 · outage (the cheapest entry where several end in
+    one state: a sparse matrix would add their prices)."""
     n = graph.shape[0]
-    cost = np.array([w_time * e.time_s + w_outage * e.outage_s + 1e-9 for e in entries])
-    cols = np.array([e.state for e in entries], dtype=np.int64)
+    price: dict[int, float] = {}
+    for e in entries:
+        c = w_time * e.time_s + w_outage * e.outage_s + 1e-9
+        price[e.state] = min(c, price.get(e.state, math.inf))
+    cost = np.array(list(price.values()))
+    cols = np.array(list(price), dtype=np.int64)
     row = csr_matrix((cost, (np.zeros(cols.size, dtype=np.int64), cols)), shape=(1, n))
     top = hstack([graph, csr_matrix((n, 1))])
     bottom = hstack([row, csr_matrix((1, 1))])

@@ -107,3 +107,17 @@ def test_the_route_via_the_entries_runs_from_the_pose_to_the_target() -> None:
     assert (x[0], y[0]) == (req.start.x_m, req.start.y_m)
     t = req.target
     assert math.hypot(x[-1] - t.x_m, y[-1] - t.y_m) <= req.planner.arrival_radius_m + 10.0
+
+
+def test_the_virtual_source_prices_a_shared_state_at_its_cheapest_entry() -> None:
+    """Two entries that end in one lattice state: the source's edge costs the cheaper one (a
+    sparse matrix built from both would have summed them)."""
+    from scipy.sparse import csr_matrix
+
+    from planners.start_fan import Entry, entry_matrix
+
+    graph = csr_matrix((3, 3))
+    m = entry_matrix(graph, [Entry(1, 4.0, 2.0, 0.0, 0.0), Entry(1, 3.0, 1.0, 0.0, 0.0),
+                             Entry(2, 5.0, 0.0, 0.0, 0.0)], 1.0, 0.5)
+    assert m.shape == (4, 4)
+    assert abs(m[3, 1] - 3.5) < 1e-6 and abs(m[3, 2] - 5.0) < 1e-6
