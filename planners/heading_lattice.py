@@ -399,6 +399,13 @@ class HeadingField:
                 return np.concatenate([[x_m], px]), np.concatenate([[y_m], py])
         return None
 
+    def price_via(self, entries: Sequence[FlownEntry]) -> float:
+        """The cheapest flown entry's W_o1·time + W_o2·outage plus V at its state (inf if none
+        has a flyable way on)."""
+        w1, w2 = self.weights.w_target, self.weights.w_connectivity
+        return min((w1 * e.time_s + w2 * e.outage_s + float(self._cost[e.state])
+                    for e in entries if np.isfinite(self._cost[e.state])), default=math.inf)
+
     def route_via(self, entries: Sequence[FlownEntry]) -> tuple[Array, Array] | None:
         """The cheapest flown entry (planners/start_fan.py) plus V at its state, and the route:
         the entry's path, then the lattice route on from its node; None if no entry has a

@@ -175,6 +175,58 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
     return list(best.values())
 
 
+def arc_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
+                pose: LateralState, sample_s: float = 0.25) -> list[Entry]:
+    """The entries of :func:`start_entries` (turns begun at once) in closed form: per direction
+    θ_k and side, the bank-limit arc at once (ψ̇ = ±g·tan φ_max / v, instant bank) until the air
+    heading ψ_k whose ground track in the steady wind is θ_k, sampled every ``sample_s``, the
+    wind's drift added, snapped to the nearest node; no straight continuations. About a
+    thousandth of the flown entries' cost, for pricing the end pose of every horizon of the
+    start phase (planners/trajectory/horizon.py)."""
+    veh = lateral_params(request)
+    v, lim = veh.airspeed_m_s, veh.bank_limit_rad
+    wx, wy = request.wind.components_m_s
+    omega = G * math.tan(lim) / v
+    r_air = v / omega
+    m = request.map
+    b = m.bounds
+    r_uav = request.vehicle.safety_radius_m
+    zx = np.array([z.x_m for z in m.no_fly_zones])
+    zy = np.array([z.y_m for z in m.no_fly_zones])
+    zr = np.array([z.radius_m + r_uav + margin_m for z in m.no_fly_zones])
+    out: list[Entry] = []
+    for k, th in enumerate(THETA):
+        cross = -wx * math.sin(th) + wy * math.cos(th)
+        if abs(cross) >= v:
+            continue
+        psi_k = float(th) - math.asin(cross / v)
+        for side in (1, -1):
+            turn = (side * (psi_k - pose.psi_rad)) % (2 * math.pi)
+            if turn > 2 * math.pi - SETTLE_RAD:
+                turn = 0.0
+            if turn > MAX_TURN_RAD:
+                continue
+            t_turn = turn / omega
+            tau = np.linspace(0.0, t_turn, max(2, math.ceil(t_turn / sample_s) + 1))
+            psi = pose.psi_rad + side * omega * tau
+            x = pose.x_m + side * r_air * (np.sin(psi) - math.sin(pose.psi_rad)) + wx * tau
+            y = pose.y_m - side * r_air * (np.cos(psi) - math.cos(pose.psi_rad)) + wy * tau
+            node = lat.index(float(x[-1]), float(y[-1]))
+            if not bool(lat.node_free[node]):
+                continue
+            gx, gy = lat.xy(node)
+            px, py = np.append(x, float(gx)), np.append(y, float(gy))
+            if not _clear(px, py, zx, zy, zr, b.x_min_m, b.x_max_m, b.y_min_m, b.y_max_m):
+                continue
+            vg = math.hypot(v * math.cos(psi_k) + wx, v * math.sin(psi_k) + wy)
+            t_leg = math.hypot(float(gx) - x[-1], float(gy) - y[-1]) / max(vg, 1.0)
+            cov = covered(px, py, request)
+            dt = np.append(np.diff(tau), t_leg)
+            outage = float(np.sum(dt * ~cov[1:]))
+            out.append(Entry(node * NK + k, t_turn + t_leg, outage, 0.0, turn, px, py))
+    return out
+
+
 def _clear(px: Array, py: Array, zx: Array, zy: Array, zr: Array, x0: float, x1: float,
            y0: float, y1: float) -> bool:
     """``planners.trajectory.fallback.zones_clear`` and ``inside_area`` in one pass, with the
@@ -211,4 +263,4 @@ def entry_matrix(graph: csr_matrix, entries: list[Entry], w_time: float, w_outag
     return csr_matrix(vstack([top, bottom]).tocsr())
 
 
-__all__ = ["Entry", "entry_matrix", "start_entries"]
+__all__ = ["Entry", "arc_entries", "entry_matrix", "start_entries"]

@@ -27,15 +27,19 @@ from planners.robustness import (
     refusal_failures,
 )
 from planners.trajectory import MissionPlanner, fly_offline
-from planners.trajectory.options import offline_options
+from planners.trajectory.fallback import zones_clear
+from planners.trajectory.options import offline_options, with_overrides
 from schemas.mission import MissionRequest
+from simulator.lateral import start_state
 
 CASES = sorted((Path(__file__).parent / "data" / "robustness").glob("*.json"))
 
 
 def fly_and_judge(req: MissionRequest, gap_bound: float = GAP_ALL) -> None:
+    """Offline, as the benchmark flies: IPOPT bounded by its iteration cap, not by the wall
+    clock, so the flight does not depend on the machine's load."""
     try:
-        planner = MissionPlanner(req)
+        planner = MissionPlanner(req, offline_options(req.planner.preset))
     except GuidanceInfeasible as exc:
         assert str(exc).startswith(("start:", "planner.max_outage_s:")), str(exc)
         try:
@@ -84,3 +88,29 @@ def test_any_drawn_mission_is_refused_for_a_reason_or_flown_safely(seed: int) ->
     """Random geometry (the benchmark's generator, seeds outside its development and held-out
     ranges): refused naming the field, or flown safely within the bound."""
     fly_and_judge(random_mission(seed).request)
+
+
+def test_a_failed_first_solve_turns_round_along_the_route_from_the_start_pose() -> None:
+    """Development seed 146: heading south between zones, the route turns right (west) round a
+    zone. When the first solve fails (here forced: one IPOPT iteration), the first plan is the
+    pursuit of the lattice route from the start, which passes the plan check; the area escape
+    the fallback took before turned left (east) into a 1.2 km detour (+56 %)."""
+    case = json.loads((Path(__file__).parent / "data" / "turn_round_between_zones.json")
+                      .read_text())
+    req = MissionRequest.model_validate(case["request"])
+    options = with_overrides(offline_options("skytether"), ["nlp.max_iter=1"])
+    planner = MissionPlanner(req, options)
+    first = planner.plan(start_state(req.start), 0.0)
+    assert first.stats.fallback and "pursuit of the route from the start" in first.stats.status
+    assert first.roll_cmd[:8].max() < 0.0  # a right turn from the start
+    # round towards the west (ψ falls from -88°), where the area escape turned east
+    assert first.states[-1, 2] < math.radians(req.start.heading_deg) - 0.5
+    assert zones_clear(first.states[:, :2], req, tol_m=0.0)
+
+
+@pytest.mark.slow
+def test_the_turn_round_between_zones_is_flown_along_the_route() -> None:
+    case = json.loads((Path(__file__).parent / "data" / "turn_round_between_zones.json")
+                      .read_text())
+    assert case["before"]["gap"] > GAP_ALL
+    fly_and_judge(MissionRequest.model_validate(case["request"]))

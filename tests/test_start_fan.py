@@ -121,3 +121,48 @@ def test_the_virtual_source_prices_a_shared_state_at_its_cheapest_entry() -> Non
                              Entry(2, 5.0, 0.0, 0.0, 0.0)], 1.0, 0.5)
     assert m.shape == (4, 4)
     assert abs(m[3, 1] - 3.5) < 1e-6 and abs(m[3, 2] - 5.0) < 1e-6
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(heading=st.floats(-180.0, 180.0), wind=st.floats(0.0, 12.0),
+       towards=st.floats(0.0, 360.0))
+def test_the_closed_form_arcs_end_where_the_flown_turns_end(heading: float, wind: float,
+                                                            towards: float) -> None:
+    """arc_entries (instant bank, the wind's drift added) against start_entries flown with the
+    lateral model's RK4 (turn begun at once): per direction and side the two end within a few
+    metres, and the cheapest priced through V within 2 %."""
+    from planners.start_fan import arc_entries
+    from simulator.lateral import start_state
+
+    data = _mission(heading).model_dump(mode="json")
+    data["wind"] = {"speed_m_s": wind, "towards_deg": towards}
+    req = MissionRequest.model_validate(data)
+    field = flyable_field(req, resolve_weights(req))
+    lat = field.lattice
+    flown = start_entries(req, lat, MARGIN_M, ahead_s=(0.0,))
+    arcs = arc_entries(req, lat, MARGIN_M, start_state(req.start))
+    assert arcs
+    psi0 = math.radians(heading)
+
+    def side(x: np.ndarray, y: np.ndarray, i: int) -> float:
+        """+1 when the path is left of the start heading at sample i, −1 right."""
+        return math.copysign(1.0, math.cos(psi0) * (y[i] - y[0]) - math.sin(psi0) * (x[i] - x[0]))
+
+    compared = 0
+    for e in flown:
+        if e.turn_rad < 0.5 or e.x_m.size < 21:
+            continue  # no turn to speak of
+        # the same direction, turned to the same side (1 s in: flown every 0.05 s, arcs 0.25 s)
+        same = [a for a in arcs if a.state % NK == e.state % NK and a.x_m.size > 5
+                and side(a.x_m, a.y_m, 4) == side(e.x_m, e.y_m, 20)]
+        if not same:
+            continue  # no arc there (its turn or node is in a zone)
+        # the flown entry may fly straight on to a farther node: the arc's turn ends on its path
+        gap = min(float(np.min(np.hypot(e.x_m - a.x_m[-2], e.y_m - a.y_m[-2]))) for a in same)
+        assert gap <= 6.0, (gap, e.turn_rad)
+        assert min(abs(a.time_s - e.time_s) for a in same) <= (
+            0.5 + 3 * lat.h / req.vehicle.airspeed_m_s)
+        compared += 1
+    assert compared >= 8
+    assert field.price_via(arcs) <= 1.02 * field.price_via(flown) + 1.0
+    assert field.price_via(flown) <= 1.02 * field.price_via(arcs) + 1.0

@@ -17,7 +17,8 @@ import numpy as np
 from planners.escape import ground_turn_radius_max, lateral_params
 from planners.guidance import Guidance
 from planners.heading_lattice import HeadingField, ground_track
-from planners.start_fan import start_entries
+from planners.metrics import covered
+from planners.start_fan import arc_entries, start_entries
 from planners.trajectory.base import Array, HorizonSolution
 from planners.trajectory.horizon_nlp import FAR, shared_nlp
 from planners.trajectory.options import SkytetherOptions
@@ -72,11 +73,16 @@ class SkytetherHorizon:
         """The largest ground turn radius and the roll-in distance of the horizon's terminal
         room-to-turn rows."""
         self.solves = 0
+        self._t_first: float | None = None
+        """Mission time of the first solve (the start phase, ``RouteOptions.start_phase_s``)."""
         self._last: tuple[Array, Array, float, float] | None = None
         """The last solve's (x0, parameters, u⁻, time), for ``retry_along_route``."""
         self.route_tried = 0
         self.route_taken = 0
         """Route candidates solved, and kept (``RouteOptions``)."""
+        self.entry_route: tuple[Array, Array] | None = None
+        """The route from the start pose via its cheapest flown entry (the first route
+        candidate's), also the first plan's fallback when the first solves fail."""
 
     def station_slots(self, x: float, y: float) -> Array:
         """The station slots' stations, those whose coverage comes nearest (x, y): rows x, y,
@@ -188,7 +194,9 @@ class SkytetherHorizon:
         self.solves += 1
         self._last = (x0, p, u_prev, t_s)
         # in real time only while the warm solve left half the budget (the two within 1.5 ×)
-        if self._route_due(x0) and (not self.options.nlp.realtime
+        if self._t_first is None:
+            self._t_first = t_s
+        if self._route_due(x0, t_s) and (not self.options.nlp.realtime
                                     or res.solve_ms < 500.0 * self.request.planner.solve_budget_s):
             res, z, lg, lx = self._route_candidate(x0, p, u_prev, (res, z, lg, lx))
         if res.success:
@@ -226,9 +234,35 @@ class SkytetherHorizon:
             self.request, self.field.lattice, self.options.guidance.heading_margin_m,
             pose=LateralState(*map(float, x0)), ahead_s=(0.0,)))
 
-    def _route_due(self, x0: Array) -> bool:
+    def _in_start_phase(self, t_s: float) -> bool:
+        return self._t_first is not None and t_s - self._t_first < self.options.route.start_phase_s
+
+    def _pose_price(self, res: HorizonSolution) -> float:
+        """A solved horizon flown on from its end pose: W_o1·Δ + W_o2·Δ·(outside coverage) over
+        its nodes until the arrival disc, plus the cheapest flown entry from the end pose into
+        the flyable lattice and V on from there (planners/start_fan.py)."""
+        w = self.field.weights
+        st = res.states
+        t = self.request.target
+        inside = np.hypot(st[:, 0] - t.x_m, st[:, 1] - t.y_m) <= \
+            self.request.planner.arrival_radius_m
+        if inside.any():
+            k = int(np.argmax(inside))
+            cov = covered(st[:k, 0], st[:k, 1], self.request)
+            return float(res.dt_s * (w.w_target * k + w.w_connectivity * (~cov).sum()))
+        cov = covered(st[1:, 0], st[1:, 1], self.request)
+        run = res.dt_s * (w.w_target * cov.size + w.w_connectivity * (~cov).sum())
+        end = LateralState(*map(float, st[-1]))
+        return float(run) + self.field.price_via(arc_entries(
+            self.request, self.field.lattice, self.options.guidance.heading_margin_m, end))
+
+    def _route_due(self, x0: Array, t_s: float) -> bool:
         r = self.options.route
-        if not r.enabled or (self.solves - 1) % r.every:
+        if not r.enabled:
+            return False
+        if self._in_start_phase(t_s):
+            return True
+        if (self.solves - 1) % r.every:
             return False
         t = self.request.target
         far = r.from_turns * self.request.vehicle.turn_radius_m
@@ -241,9 +275,14 @@ class SkytetherHorizon:
         the current state (same parameters, so the objectives compare); solve times add up."""
         nlp = self.nlp
         wind = self.request.wind.components_m_s
+        start = self._in_start_phase(self._last[3] if self._last is not None else 0.0)
         if self.solves == 1:
             # the first: from the pose itself, over the flown entries into the lattice
-            route = self._entry_route(x0)
+            route = self.entry_route = self._entry_route(x0)
+        elif start:
+            route = self.field.route_via(arc_entries(
+                self.request, self.field.lattice, self.options.guidance.heading_margin_m,
+                LateralState(*map(float, x0))))
         else:
             route = self.field.route_from(float(x0[0]), float(x0[1]),
                                           ground_track(float(x0[2]), nlp.v, *wind))
@@ -255,9 +294,13 @@ class SkytetherHorizon:
         self.route_tried += 1
         cand = nlp.solve(p, u_prev, guess)
         res, alt = warm[0], cand[0]
-        better = alt.success and (not res.success or (
-            alt.objective is not None and res.objective is not None
-            and alt.objective < res.objective - self.options.route.gain))
+        if start and alt.success and res.success:
+            # the turn-round side: the horizons flown on into the lattice from their end poses
+            better = self._pose_price(alt) < self._pose_price(res) - self.options.route.gain
+        else:
+            better = alt.success and (not res.success or (
+                alt.objective is not None and res.objective is not None
+                and alt.objective < res.objective - self.options.route.gain))
         kept, other = (cand, res) if better else (warm, alt)
         kept[0].solve_ms += other.solve_ms
         self.route_taken += int(better)

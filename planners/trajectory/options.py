@@ -104,6 +104,11 @@ class RouteOptions:
     gain: float = 0.05
     """... kept when its objective is lower by this (s of weighted flight); not when the warm
     solve used half the solve budget."""
+    start_phase_s: float = 5.0
+    """For this long from the mission's start every solve has a route candidate, along the
+    route via the flown entries from the current pose, and the two are judged by their horizon
+    flown on into the lattice from its end pose (``SkytetherHorizon._pose_price``), not by the
+    NLP's terminal cost: which way to turn round is decided there (0: off)."""
 
 
 @dataclass(frozen=True)

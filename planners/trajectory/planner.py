@@ -17,6 +17,7 @@ from planners.ahp import resolve_weights
 from planners.escape import AreaEscape, check_start_escape, lateral_params
 from planners.geofence import Geofence
 from planners.guidance import Guidance, GuidanceInfeasible
+from planners.heading_lattice import ground_track
 from planners.trajectory.base import BUDGET, Array, HorizonSolution
 from planners.trajectory.capture import Capture
 from planners.trajectory.fallback import (
@@ -416,6 +417,12 @@ class MissionPlanner:
         status = f"{status}; {why}" if why not in status else status
         solve_ms = res.solve_ms if res is not None else 0.0
         iters = res.iterations if res is not None else 0
+        if prev is None and self.area is not None:
+            entry = self._entry_pursuit(state)
+            if entry is not None:
+                states, cmds, tail = entry
+                return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters,
+                                        "pursuit of the route from the start", tail)
         shifted = self._shifted(prev, state, t_s, n)
         if shifted is not None:
             # flown from the measured state, the shifted commands must still clear every
@@ -435,6 +442,31 @@ class MissionPlanner:
                                             "certified continuation", tail)
         states, cmds = safe_turn(state, self.request, n, self.dt_s, self._escape(state))
         return self._fb_outcome(t_s, states, cmds, status, solve_ms, iters, "safe turn", None)
+
+    def _entry_pursuit(self, state: LateralState) -> tuple[Array, Array, Array | None] | None:
+        """The first plan's fallback when the first solve fails: pure pursuit of the route from
+        the start pose via its cheapest flown entry (``SkytetherHorizon.entry_route``), if it
+        passes the plan check (its own pursuit beyond the horizon is the known way out). The
+        certified continuation from the nearest lattice state picks the turn-round side without
+        the start pose, and the warm starts that follow keep the side the fallback flew."""
+        routes = [getattr(self.horizon, "entry_route", None)]
+        n = self.horizon.M
+        wind = self.request.wind.components_m_s
+        if self.field is not None:
+            track = ground_track(state.psi_rad, self.request.vehicle.airspeed_m_s, *wind)
+            routes.append(self.field.route_from(state.x_m, state.y_m, track))
+        steps = max(n, math.ceil(self.check.continuation_s / self.dt_s))
+        for route in routes:
+            if route is None:
+                continue
+            for look in self.check.pursuit_lookaheads_m:
+                cmds = pursue(state, route[0], route[1], steps, self.dt_s, self.field_lateral,
+                              wind, lookahead_m=look)
+                states, bad, tail = self._check(state, cmds[:n], self.dt_s, 0.0, 0.0,
+                                                known=cmds[n:])
+                if bad is None:
+                    return states, cmds[:n], tail
+        return None
 
     def _shifted(self, prev: PlanOutcome | None, start: LateralState, t_from: float, n: int
                  ) -> tuple[Array, Array | None] | None:
