@@ -194,7 +194,7 @@ def arc_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
     zx = np.array([z.x_m for z in m.no_fly_zones])
     zy = np.array([z.y_m for z in m.no_fly_zones])
     zr = np.array([z.radius_m + r_uav + margin_m for z in m.no_fly_zones])
-    out: list[Entry] = []
+    kept: list[tuple[int, float, float, Array, Array, Array]] = []
     for k, th in enumerate(THETA):
         cross = -wx * math.sin(th) + wy * math.cos(th)
         if abs(cross) >= v:
@@ -220,11 +220,17 @@ def arc_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
                 continue
             vg = math.hypot(v * math.cos(psi_k) + wx, v * math.sin(psi_k) + wy)
             t_leg = math.hypot(float(gx) - x[-1], float(gy) - y[-1]) / max(vg, 1.0)
-            cov = covered(px, py, request)
-            dt = np.append(np.diff(tau), t_leg)
-            outage = float(np.sum(dt * ~cov[1:]))
-            out.append(Entry(node * NK + k, t_turn + t_leg, outage, 0.0, turn, px, py))
-    return out
+            kept.append((node * NK + k, turn, t_turn + t_leg, px, py,
+                         np.append(np.diff(tau), t_leg)))
+    if not kept:
+        return []
+    # coverage of every kept arc in one pass over the stations
+    cov = covered(np.concatenate([e[3] for e in kept]), np.concatenate([e[4] for e in kept]),
+                  request)
+    ends = np.cumsum([e[3].size for e in kept])
+    return [Entry(state, time_s, float(np.sum(dt * ~c[1:])), 0.0, turn, px, py)
+            for (state, turn, time_s, px, py, dt), c in zip(kept, np.split(cov, ends[:-1]),
+                                                              strict=True)]
 
 
 def _clear(px: Array, py: Array, zx: Array, zy: Array, zr: Array, x0: float, x1: float,
