@@ -89,6 +89,8 @@ class FlownEntry(Protocol):
     @property
     def outage_s(self) -> float: ...
     @property
+    def turn_rad(self) -> float: ...
+    @property
     def x_m(self) -> NDArray[np.float64]: ...
     @property
     def y_m(self) -> NDArray[np.float64]: ...
@@ -398,6 +400,13 @@ class HeadingField:
                 px, py = lat.xy(np.asarray(states) // NK)
                 return np.concatenate([[x_m], px]), np.concatenate([[y_m], py])
         return None
+
+    def cheapest(self, entries: Sequence[FlownEntry]) -> FlownEntry | None:
+        """The entry of :meth:`price_via` (None if none has a flyable way on)."""
+        w1, w2 = self.weights.w_target, self.weights.w_connectivity
+        priced = [(w1 * e.time_s + w2 * e.outage_s + float(self._cost[e.state]), i)
+                  for i, e in enumerate(entries) if np.isfinite(self._cost[e.state])]
+        return entries[min(priced)[1]] if priced else None
 
     def price_via(self, entries: Sequence[FlownEntry]) -> float:
         """The cheapest flown entry's W_o1·time + W_o2·outage plus V at its state (inf if none

@@ -75,6 +75,9 @@ class SkytetherHorizon:
         self.solves = 0
         self._t_first: float | None = None
         """Mission time of the first solve (the start phase, ``RouteOptions.start_phase_s``)."""
+        self._turned_round = False
+        """The cheapest entry from the pose has turned less than ``RouteOptions.aligned_deg``
+        at a start-phase solve: the phase is over (it ends for good)."""
         self._last: tuple[Array, Array, float, float] | None = None
         """The last solve's (x0, parameters, u⁻, time), for ``retry_along_route``."""
         self.route_tried = 0
@@ -235,7 +238,10 @@ class SkytetherHorizon:
             pose=LateralState(*map(float, x0)), ahead_s=(0.0,)))
 
     def _in_start_phase(self, t_s: float) -> bool:
-        return self._t_first is not None and t_s - self._t_first < self.options.route.start_phase_s
+        """Within ``RouteOptions.start_phase_s`` of the first solve, until the turn round is
+        done (``_turned_round``)."""
+        return (not self._turned_round and self._t_first is not None
+                and t_s - self._t_first < self.options.route.start_phase_s)
 
     def _pose_price(self, res: HorizonSolution) -> float:
         """A solved horizon flown on from its end pose: W_o1·Δ + W_o2·Δ·(outside coverage) over
@@ -280,9 +286,13 @@ class SkytetherHorizon:
             # the first: from the pose itself, over the flown entries into the lattice
             route = self.entry_route = self._entry_route(x0)
         elif start:
-            route = self.field.route_via(arc_entries(
-                self.request, self.field.lattice, self.options.guidance.heading_margin_m,
-                LateralState(*map(float, x0))))
+            entries = arc_entries(self.request, self.field.lattice,
+                                  self.options.guidance.heading_margin_m,
+                                  LateralState(*map(float, x0)))
+            route = self.field.route_via(entries)
+            best = self.field.cheapest(entries)
+            self._turned_round = best is None or best.turn_rad < math.radians(
+                self.options.route.aligned_deg)
         else:
             route = self.field.route_from(float(x0[0]), float(x0[1]),
                                           ground_track(float(x0[2]), nlp.v, *wind))

@@ -108,7 +108,10 @@ class RouteOptions:
     """For this long from the mission's start every solve has a route candidate, along the
     route via the flown entries from the current pose, and the two are judged by their horizon
     flown on into the lattice from its end pose (``SkytetherHorizon._pose_price``), not by the
-    NLP's terminal cost: which way to turn round is decided there (0: off)."""
+    NLP's terminal cost: which way to turn round is decided there (0: off) ..."""
+    aligned_deg: float = 20.0
+    """... until the cheapest entry from the current pose turns less than this: the aircraft
+    has turned round (or never had to)."""
 
 
 @dataclass(frozen=True)
