@@ -52,11 +52,11 @@ class Statuses:
 
 
 @contextmanager
-def in_process(router_endpoint: str, cfg: PlannerConfig
+def in_process(router_endpoint: str, cfg: PlannerConfig, instance: str = "p0"
                ) -> Iterator[tuple[PlannerService, zenoh.Session]]:
     """A planner in this process (its ledger, workers and watchdogs inspectable)."""
     session = open_client(router_endpoint)
-    svc = PlannerService(session, "p0", cfg)
+    svc = PlannerService(session, instance, cfg)
     svc.start()
     try:
         yield svc, session
@@ -227,3 +227,35 @@ def test_a_request_the_workers_cannot_build_fails_at_once_with_the_reason(
     assert final.state == "failed" and final.error is not None
     assert final.error.code == "infeasible" and final.error.field == "target", final.error
     assert time.monotonic() - t0 < 10.0
+
+
+def test_a_successor_that_hears_the_placement_before_the_submission_builds_its_warm_copy(
+        router_endpoint: str) -> None:
+    """The primary's ``accepted`` status can reach the successor before the submission does
+    (two routes through the router): the successor still builds its warm copy."""
+    from services.planner.ownership import ranking
+
+    with in_process(router_endpoint, PlannerConfig(pool=PoolSettings(workers=1, spares=0)),
+                    "pb") as (svc, session):
+        token = session.liveliness().declare_token(keys.alive("planner", "pa"))
+        try:
+            mid = next(f"race-{i}" for i in range(100)
+                       if ranking(f"race-{i}", ["pa", "pb"]) == ["pa", "pb"])
+            deadline = time.monotonic() + 10
+            while "pa" not in svc.live:
+                assert time.monotonic() < deadline, svc.live
+                time.sleep(0.02)
+            req = quick_mission(mid, f"v-{mid}")
+            session.put(keys.status(mid), encode(MissionStatus(
+                mission_id=mid, state="accepted", planner_id="pa")), encoding=JSON)
+            while mid not in svc._early:
+                assert time.monotonic() < deadline, "the placement status was not heard"
+                time.sleep(0.02)
+            assert svc._receive(req.model_dump_json().encode()) is None  # pa answers
+            m = svc.missions[mid]
+            assert m.assigned == "pa"
+            while not m.warm:
+                assert time.monotonic() < deadline + 20, "no warm copy built"
+                time.sleep(0.05)
+        finally:
+            token.undeclare()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from planners.ahp import resolve_weights
@@ -126,6 +126,7 @@ def test_the_virtual_source_prices_a_shared_state_at_its_cheapest_entry() -> Non
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(heading=st.floats(-180.0, 180.0), wind=st.floats(0.0, 12.0),
        towards=st.floats(0.0, 360.0))
+@example(heading=0.0, wind=8.0, towards=340.0)  # a crosswind that carries a left turn right
 def test_the_closed_form_arcs_end_where_the_flown_turns_end(heading: float, wind: float,
                                                             towards: float) -> None:
     """arc_entries (instant bank, the wind's drift added) against start_entries flown with the
@@ -144,9 +145,15 @@ def test_the_closed_form_arcs_end_where_the_flown_turns_end(heading: float, wind
     assert arcs
     psi0 = math.radians(heading)
 
-    def side(x: np.ndarray, y: np.ndarray, i: int) -> float:
-        """+1 when the path is left of the start heading at sample i, −1 right."""
-        return math.copysign(1.0, math.cos(psi0) * (y[i] - y[0]) - math.sin(psi0) * (x[i] - x[0]))
+    omega = math.radians(towards)
+
+    def side(x: np.ndarray, y: np.ndarray, i: int, dt: float) -> float:
+        """+1 when the path through the air (the wind's drift over i·dt taken out) is left of
+        the start heading at sample i, −1 right: over the ground a crosswind can carry a turn
+        to the other side for its first second."""
+        dx = x[i] - x[0] - wind * math.cos(omega) * i * dt
+        dy = y[i] - y[0] - wind * math.sin(omega) * i * dt
+        return math.copysign(1.0, math.cos(psi0) * dy - math.sin(psi0) * dx)
 
     compared = 0
     for e in flown:
@@ -154,7 +161,7 @@ def test_the_closed_form_arcs_end_where_the_flown_turns_end(heading: float, wind
             continue  # no turn to speak of
         # the same direction, turned to the same side (1 s in: flown every 0.05 s, arcs 0.25 s)
         same = [a for a in arcs if a.state % NK == e.state % NK and a.x_m.size > 5
-                and side(a.x_m, a.y_m, 4) == side(e.x_m, e.y_m, 20)]
+                and side(a.x_m, a.y_m, 4, 0.25) == side(e.x_m, e.y_m, 20, 0.05)]
         if not same:
             continue  # no arc there (its turn or node is in a zone)
         # the flown entry may fly straight on to a farther node: the arc's turn ends on its path

@@ -597,6 +597,13 @@ class PlannerService:
         with self.lock:
             primary = owner(key, self.live)
         if primary != self.instance:
+            with self.lock:
+                m = self.missions.get(key)
+                placed = error is None and m is not None and m.assigned is not None
+            if placed:
+                # its accepted status came before the submission and could not start the
+                # standby of a mission not yet registered here
+                self._standby(key)
             return None  # the primary answers (not the planner it placed the mission on)
         self.counters["submitted"] += 1
         if error is None:
