@@ -43,7 +43,7 @@ browser:
 # Four workers on two cores: the end-to-end tests wait on real-time flights more than they compute.
 PYTEST_WORKERS ?= 4
 pytest: $(DEVSTAMP) browser
-	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --durations=10
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist worksteal --durations=10
 
 test: lint typecheck pytest
 

@@ -30,6 +30,19 @@ settings.register_profile("repeatable", derandomize=True, print_blob=True, deadl
 settings.register_profile("explore", derandomize=False, print_blob=True, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
+# Modules that fly missions through real services go first: the workers then end on the short
+# pure tests, and the suite's wall time is not a long end-to-end flight started last. Modules stay
+# contiguous, so a module-scoped fixture is built once per worker that runs the module.
+END_TO_END_FIXTURES = frozenset({"services", "router_endpoint"})
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    end_to_end = {item.module.__name__ for item in items
+                  if isinstance(item, pytest.Function)
+                  and END_TO_END_FIXTURES & set(item.fixturenames)}
+    items.sort(key=lambda item: 0 if isinstance(item, pytest.Function)
+               and item.module.__name__ in end_to_end else 1)
+
 
 def free_port() -> int:
     with socket.socket() as s:

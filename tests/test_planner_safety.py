@@ -235,8 +235,9 @@ def test_a_successor_that_hears_the_placement_before_the_submission_builds_its_w
     (two routes through the router): the successor still builds its warm copy."""
     from services.planner.ownership import ranking
 
-    with in_process(router_endpoint, PlannerConfig(pool=PoolSettings(workers=1, spares=0)),
-                    "pb") as (svc, session):
+    # builds as nice as the solves: a build 10 nicer waits for the rest of the suite's CPU
+    with in_process(router_endpoint, PlannerConfig(
+            pool=PoolSettings(workers=1, spares=0, build_nice=0)), "pb") as (svc, session):
         token = session.liveliness().declare_token(keys.alive("planner", "pa"))
         try:
             mid = next(f"race-{i}" for i in range(100)
