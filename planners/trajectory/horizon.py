@@ -243,6 +243,17 @@ class SkytetherHorizon:
         return (not self._turned_round and self._t_first is not None
                 and t_s - self._t_first < self.options.route.start_phase_s)
 
+    def start_route(self, state: LateralState, t_s: float) -> tuple[Array, Array] | None:
+        """In the start phase, the route from the pose via its cheapest entry into the lattice
+        (the first solve's flown entries, then the closed-form arcs): the turn round a capture
+        pursues; None after it (the route from the nearest node then serves)."""
+        if not self._in_start_phase(t_s):
+            return None
+        if self.solves <= 1 and self.entry_route is not None:
+            return self.entry_route
+        return self.field.route_via(arc_entries(
+            self.request, self.field.lattice, self.options.guidance.heading_margin_m, state))
+
     def _pose_price(self, res: HorizonSolution) -> float:
         """A solved horizon flown on from its end pose: W_o1·Δ + W_o2·Δ·(outside coverage) over
         its nodes until the arrival disc, plus the cheapest flown entry from the end pose into

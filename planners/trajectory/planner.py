@@ -345,8 +345,9 @@ class MissionPlanner:
         full = (not extra or extra[0][0] != "committed"
                 or self._capture_calls % self.capture.options.every == 0)
         self._capture_calls += 1
-        route = None
-        if self.field is not None:
+        start_route = getattr(self.horizon, "start_route", None)
+        route = start_route(state, t_s) if start_route is not None else None
+        if route is None and self.field is not None:
             wx, wy = self.request.wind.components_m_s
             track = math.atan2(self.capture.params.airspeed_m_s * math.sin(state.psi_rad) + wy,
                                self.capture.params.airspeed_m_s * math.cos(state.psi_rad) + wx)
