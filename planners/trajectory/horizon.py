@@ -82,6 +82,8 @@ class SkytetherHorizon:
         """The last solve's (x0, parameters, u⁻, time), for ``retry_along_route``."""
         self.route_tried = 0
         self.route_taken = 0
+        self.pursuits = 0
+        """Start-phase replans that flew the entry route's pursuit (``_start_pursuit``)."""
         """Route candidates solved, and kept (``RouteOptions``)."""
         self.entry_route: tuple[Array, Array] | None = None
         """The route from the start pose via its cheapest flown entry (the first route
@@ -325,4 +327,37 @@ class SkytetherHorizon:
         kept, other = (cand, res) if better else (warm, alt)
         kept[0].solve_ms += other.solve_ms
         self.route_taken += int(better)
+        if start and kept[0].success and self.options.route.start_pursuit:
+            pursuit = self._start_pursuit(x0, roll, guess, kept)
+            if pursuit is not None:
+                self.pursuits += 1
+                return pursuit
         return kept
+
+    def _start_pursuit(self, x0: Array, roll: Array, guess: Array,
+                       kept: tuple[HorizonSolution, Array, Array, Array]
+                       ) -> tuple[HorizonSolution, Array, Array, Array] | None:
+        """In the start phase, the pursuit of the entry route itself, when its horizon flown on
+        into the lattice costs less than the solved one's by ``RouteOptions.gain`` and its nodes
+        keep out of the inflated zones (eq. 50) and inside the area's box (eq. 49): the NLP's
+        terminal cost, priced mid-turn, can put the turn off by one node at every solve, and
+        a turn put off at every replan is never flown. The warm start is then the pursuit (the
+        multipliers start at zero)."""
+        res = kept[0]
+        states = self.nlp.simulate(x0, roll, self.request.wind.components_m_s)
+        if not np.all(np.isfinite(states)):
+            return None
+        zx, zy, zr = self._zones
+        if zx.size and np.any(np.hypot(states[:, None, 0] - zx[None, :],
+                                       states[:, None, 1] - zy[None, :]) < zr[None, :]):
+            return None
+        m = self.options.nlp.box_margin_m
+        x_min, x_max, y_min, y_max = self.area
+        if (states[:, 0].min() < x_min + m or states[:, 0].max() > x_max - m
+                or states[:, 1].min() < y_min + m or states[:, 1].max() > y_max - m):
+            return None
+        plan = HorizonSolution(states, roll.copy(), self.dt, res.status, True, 0, res.solve_ms,
+                               None)
+        if self._pose_price(plan) >= self._pose_price(res) - self.options.route.gain:
+            return None
+        return plan, guess, np.zeros_like(kept[2]), np.zeros_like(kept[3])

@@ -112,6 +112,9 @@ class RouteOptions:
     aligned_deg: float = 20.0
     """... until the cheapest entry from the current pose turns less than this: the aircraft
     has turned round (or never had to)."""
+    start_pursuit: bool = True
+    """In the start phase the pursuit of the entry route itself is a third candidate, flown when
+    its horizon flown on into the lattice is cheaper (``SkytetherHorizon._start_pursuit``)."""
 
 
 @dataclass(frozen=True)
