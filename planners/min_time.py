@@ -109,10 +109,12 @@ def fly_min_time(request: MissionRequest, guess_x: Array, guess_y: Array, guess_
     g: list[ca.SX] = [X[:, 0] - ca.DM([s0.x_m, s0.y_m, psi0, 0.0])]
     lbg: list[float] = [0.0] * 4
     ubg: list[float] = [0.0] * 4
-    for k in range(n):
-        g.append(X[:, k + 1] - rk4(X[:, k], U[0, k], dt, v, tau, w_sx))
-        lbg += [0.0] * 4
-        ubg += [0.0] * 4
+    # the n RK4 steps as one mapped function: built once, not n times by operator overloading
+    x_s, u_s, h_s = ca.SX.sym("x", 4), ca.SX.sym("u"), ca.SX.sym("h")
+    step = ca.Function("rk4", [x_s, u_s, h_s], [rk4(x_s, u_s, h_s, v, tau, w_sx)]).map(n)
+    g.append(ca.vec(X[:, 1:] - step(X[:, :n], U, ca.repmat(dt, 1, n))))
+    lbg += [0.0] * (4 * n)
+    ubg += [0.0] * (4 * n)
     for z in zones:
         r = z.radius_m + veh.safety_radius_m + margin_m
         # only at the nodes whose guess passes within REACH_M of the zone: the solution keeps

@@ -77,40 +77,85 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _fly(s: LateralState, theta: float, side: int, p: LateralParams, wx: float, wy: float,
-         ahead_s: float) -> tuple[Array, Array, float] | None:
-    """The entry's samples (x, y every STEP_S, the start included) and the turn it makes (rad):
-    wings level for ``ahead_s``, then turning to ``side`` (+1 left) until the track settles on
-    ``theta``; None if it turns too far."""
+def _fly_fan(s: LateralState, thetas: Array, side: int, p: LateralParams, wx: float,
+             wy: float, ahead_s: float) -> list[tuple[Array, Array, float] | None]:
+    """Per direction θ of ``thetas``, the entry's samples (x, y every STEP_S, the start
+    included) and the turn it makes (rad): wings level for ``ahead_s``, then turning to
+    ``side`` (+1 left) until the track settles on θ; None if it turns too far.
+
+    Until its roll-out begins every entry of one side flies the same turn at the bank limit:
+    that turn is flown once, and each entry goes on from the sample where its own roll-out
+    rule first departs from it (the same samples as flying each entry alone)."""
     v = p.airspeed_m_s
+    n_max = int(60.0 / STEP_S)
     xs, ys = [s.x_m], [s.y_m]
     for _ in range(round(ahead_s / STEP_S)):
         s = rk4_step(s, 0.0, STEP_S, p, wx, wy)
         xs.append(s.x_m)
         ys.append(s.y_m)
-    remaining = (side * (theta - ground_track(s.psi_rad, v, wx, wy))) % (2 * math.pi)
-    if remaining > 2 * math.pi - SETTLE_RAD:
-        remaining = 0.0  # already on θ_k
-    if remaining > MAX_TURN_RAD:
-        return None
-    last = ground_track(s.psi_rad, v, wx, wy)
-    turned = 0.0
-    for _ in range(int(60.0 / STEP_S)):
-        err = remaining - turned
+    n0 = len(xs)
+    track0 = ground_track(s.psi_rad, v, wx, wy)
+    # the shared turn: state, turned angle, track and roll-out lead at each of its samples
+    states, turned_at, last_at, lead_at = [s], [0.0], [track0], []
+    wanted: list[float | None] = []
+    for theta in thetas:
+        remaining = (side * (float(theta) - track0)) % (2 * math.pi)
+        if remaining > 2 * math.pi - SETTLE_RAD:
+            remaining = 0.0  # already on θ
+        wanted.append(None if remaining > MAX_TURN_RAD else remaining)
+
+    def lead(q: LateralState) -> float:
         # roll-out anticipation: the track still turns by about g·|φ|·τ / v_g after the
         # command goes to zero (first-order roll lag, small angles)
-        vg = math.hypot(v * math.cos(s.psi_rad) + wx, v * math.sin(s.psi_rad) + wy)
-        lead = G * math.tan(abs(s.phi_rad)) * p.roll_time_constant_s / max(vg, 1.0)
-        cmd = side * p.bank_limit_rad if err > lead else 0.0
-        if err <= SETTLE_RAD and abs(s.phi_rad) < math.radians(1.0):
-            return np.asarray(xs), np.asarray(ys), remaining
-        s = rk4_step(s, cmd, STEP_S, p, wx, wy)
-        tr = ground_track(s.psi_rad, v, wx, wy)
-        turned += side * _wrap(tr - last)
-        last = tr
-        xs.append(s.x_m)
-        ys.append(s.y_m)
-    return None
+        vg = math.hypot(v * math.cos(q.psi_rad) + wx, v * math.sin(q.psi_rad) + wy)
+        return G * math.tan(abs(q.phi_rad)) * p.roll_time_constant_s / max(vg, 1.0)
+
+    lead_at.append(lead(s))
+    out: list[tuple[Array, Array, float] | None] = []
+    for want in wanted:
+        if want is None:
+            out.append(None)
+            continue
+        remaining = want
+        i = 0
+        while True:  # the first sample where this entry's rule departs from the shared turn
+            err = remaining - turned_at[i]
+            if err <= lead_at[i] or (err <= SETTLE_RAD
+                                     and abs(states[i].phi_rad) < math.radians(1.0)):
+                break
+            if i + 1 >= n_max:
+                i = n_max
+                break
+            if i + 1 == len(states):
+                q = rk4_step(states[i], side * p.bank_limit_rad, STEP_S, p, wx, wy)
+                tr = ground_track(q.psi_rad, v, wx, wy)
+                states.append(q)
+                turned_at.append(turned_at[i] + side * _wrap(tr - last_at[i]))
+                last_at.append(tr)
+                lead_at.append(lead(q))
+                xs.append(q.x_m)
+                ys.append(q.y_m)
+            i += 1
+        if i >= n_max:
+            out.append(None)
+            continue
+        q, turned, last = states[i], turned_at[i], last_at[i]
+        ex, ey = xs[: n0 + i], ys[: n0 + i]
+        done = False
+        for _ in range(n_max - i):
+            err = remaining - turned
+            cmd = side * p.bank_limit_rad if err > lead(q) else 0.0
+            if err <= SETTLE_RAD and abs(q.phi_rad) < math.radians(1.0):
+                done = True
+                break
+            q = rk4_step(q, cmd, STEP_S, p, wx, wy)
+            tr = ground_track(q.psi_rad, v, wx, wy)
+            turned += side * _wrap(tr - last)
+            last = tr
+            ex.append(q.x_m)
+            ey.append(q.y_m)
+        out.append((np.asarray(ex), np.asarray(ey), remaining) if done else None)
+    return out
 
 
 def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
@@ -132,10 +177,12 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
     wx, wy = request.wind.components_m_s
     v = request.vehicle.airspeed_m_s
     best: dict[tuple[int, int, float], Entry] = {}
+    fans = {(side, ahead): _fly_fan(s0, THETA, side, p, wx, wy, ahead)
+            for side in (1, -1) for ahead in ahead_s}
     for k, th in enumerate(THETA):
         vg = math.hypot(v * math.cos(th) + wx, v * math.sin(th) + wy)  # ≈ straight ground speed
         for side, ahead in ((side, ahead) for side in (1, -1) for ahead in ahead_s):
-            flown = _fly(s0, float(th), side, p, wx, wy, ahead)
+            flown = fans[side, ahead][k]
             if flown is None:
                 continue
             x, y, turn = flown

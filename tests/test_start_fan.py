@@ -9,10 +9,24 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from planners.ahp import resolve_weights
-from planners.heading_lattice import NK, THETA, HeadingLattice, build_heading_lattice
-from planners.start_fan import AREA_MARGIN_M, start_entries
+from planners.heading_lattice import (
+    NK,
+    THETA,
+    HeadingLattice,
+    build_heading_lattice,
+    ground_track,
+)
+from planners.start_fan import (
+    AREA_MARGIN_M,
+    MAX_TURN_RAD,
+    SETTLE_RAD,
+    STEP_S,
+    _fly_fan,
+    start_entries,
+)
 from planners.trajectory.planner import flyable_field
 from schemas.mission import MissionRequest
+from simulator.lateral import G, LateralParams, LateralState, rk4_step
 
 MARGIN_M = 2.0
 
@@ -173,3 +187,56 @@ def test_the_closed_form_arcs_end_where_the_flown_turns_end(heading: float, wind
     assert compared >= 8
     assert field.price_via(arcs) <= 1.02 * field.price_via(flown) + 1.0
     assert field.price_via(flown) <= 1.02 * field.price_via(arcs) + 1.0
+
+
+def _fly_alone(s: LateralState, theta: float, side: int, p: LateralParams, wx: float,
+               wy: float, ahead_s: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """One entry flown by itself: wings level, then the bank limit to ``side`` until the
+    roll-out rule (planners/start_fan.py) settles the track on θ."""
+    v = p.airspeed_m_s
+    xs, ys = [s.x_m], [s.y_m]
+    for _ in range(round(ahead_s / STEP_S)):
+        s = rk4_step(s, 0.0, STEP_S, p, wx, wy)
+        xs.append(s.x_m)
+        ys.append(s.y_m)
+    remaining = (side * (theta - ground_track(s.psi_rad, v, wx, wy))) % (2 * math.pi)
+    if remaining > 2 * math.pi - SETTLE_RAD:
+        remaining = 0.0
+    if remaining > MAX_TURN_RAD:
+        return None
+    last, turned = ground_track(s.psi_rad, v, wx, wy), 0.0
+    for _ in range(int(60.0 / STEP_S)):
+        err = remaining - turned
+        vg = math.hypot(v * math.cos(s.psi_rad) + wx, v * math.sin(s.psi_rad) + wy)
+        lead = G * math.tan(abs(s.phi_rad)) * p.roll_time_constant_s / max(vg, 1.0)
+        if err <= SETTLE_RAD and abs(s.phi_rad) < math.radians(1.0):
+            return np.asarray(xs), np.asarray(ys), remaining
+        s = rk4_step(s, side * p.bank_limit_rad if err > lead else 0.0, STEP_S, p, wx, wy)
+        tr = ground_track(s.psi_rad, v, wx, wy)
+        turned += side * ((tr - last + math.pi) % (2 * math.pi) - math.pi)
+        last = tr
+        xs.append(s.x_m)
+        ys.append(s.y_m)
+    return None
+
+
+@settings(max_examples=25, deadline=None)
+@given(heading=st.floats(-180.0, 180.0), phi=st.floats(-30.0, 30.0),
+       wind=st.floats(0.0, 14.0), towards=st.floats(-180.0, 180.0),
+       side=st.sampled_from((1, -1)), ahead=st.sampled_from((0.0, 0.5, 2.0)))
+def test_the_shared_turn_flies_every_entry_as_flying_it_alone(
+        heading: float, phi: float, wind: float, towards: float, side: int,
+        ahead: float) -> None:
+    """The fan flies the common turn once; each entry must be the same samples, to the bit,
+    as that entry flown by itself."""
+    p = LateralParams(23.15, 0.05, math.radians(30.0))
+    wx, wy = wind * math.cos(math.radians(towards)), wind * math.sin(math.radians(towards))
+    s0 = LateralState(10.0, -20.0, math.radians(heading), math.radians(phi))
+    fan = _fly_fan(s0, THETA, side, p, wx, wy, ahead)
+    assert len(fan) == NK
+    for k, got in enumerate(fan):
+        want = _fly_alone(s0, float(THETA[k]), side, p, wx, wy, ahead)
+        assert (got is None) == (want is None), k
+        if got is not None and want is not None:
+            assert got[2] == want[2]
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
