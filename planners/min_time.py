@@ -120,7 +120,9 @@ def fly_min_time(request: MissionRequest, guess_x: Array, guess_y: Array, guess_
         # only at the nodes whose guess passes within REACH_M of the zone: the solution keeps
         # the guess's side of every zone and stays near it
         near = np.flatnonzero(np.hypot(x_g[1:] - z.x_m, y_g[1:] - z.y_m) < r + REACH_M) + 1
-        g += [((X[0, k] - z.x_m) ** 2 + (X[1, k] - z.y_m) ** 2) / r**2 for k in near.tolist()]
+        if near.size:
+            idx = near.tolist()
+            g.append(ca.vec(((X[0, idx] - z.x_m) ** 2 + (X[1, idx] - z.y_m) ** 2) / r**2))
         lbg += [1.0] * near.size
         ubg += [math.inf] * near.size
     r_arrive = 0.98 * request.planner.arrival_radius_m
