@@ -158,6 +158,14 @@ def _fly_fan(s: LateralState, thetas: Array, side: int, p: LateralParams, wx: fl
     return out
 
 
+def _inflated_zones(request: MissionRequest, margin_m: float) -> tuple[Array, Array, Array]:
+    """Centres and radii r_zone + r_uav + ``margin_m`` of the request's zones (eq. 50)."""
+    zones = request.map.no_fly_zones
+    r_uav = request.vehicle.safety_radius_m
+    return (np.array([z.x_m for z in zones]), np.array([z.y_m for z in zones]),
+            np.array([z.radius_m + r_uav + margin_m for z in zones]))
+
+
 def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
                   pose: LateralState | None = None, ahead_s: tuple[float, ...] = AHEAD_S
                   ) -> list[Entry]:
@@ -166,12 +174,8 @@ def start_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
     ``margin_m`` is the clearance they keep beyond r_zone + r_uav."""
     s0 = pose if pose is not None else start_state(request.start)
     h = lat.h
-    m = request.map
-    b = m.bounds
-    r_uav = request.vehicle.safety_radius_m
-    zx = np.array([z.x_m for z in m.no_fly_zones])
-    zy = np.array([z.y_m for z in m.no_fly_zones])
-    zr = np.array([z.radius_m + r_uav + margin_m for z in m.no_fly_zones])
+    b = request.map.bounds
+    zx, zy, zr = _inflated_zones(request, margin_m)
     veh = lateral_params(request)
     p = LateralParams(veh.airspeed_m_s, ROLL_LAG_S, veh.bank_limit_rad)
     wx, wy = request.wind.components_m_s
@@ -235,12 +239,8 @@ def arc_entries(request: MissionRequest, lat: HeadingLattice, margin_m: float,
     wx, wy = request.wind.components_m_s
     omega = G * math.tan(lim) / v
     r_air = v / omega
-    m = request.map
-    b = m.bounds
-    r_uav = request.vehicle.safety_radius_m
-    zx = np.array([z.x_m for z in m.no_fly_zones])
-    zy = np.array([z.y_m for z in m.no_fly_zones])
-    zr = np.array([z.radius_m + r_uav + margin_m for z in m.no_fly_zones])
+    b = request.map.bounds
+    zx, zy, zr = _inflated_zones(request, margin_m)
     kept: list[tuple[int, float, float, Array, Array, Array]] = []
     for k, th in enumerate(THETA):
         cross = -wx * math.sin(th) + wy * math.cos(th)
