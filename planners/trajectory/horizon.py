@@ -295,17 +295,19 @@ class SkytetherHorizon:
         nlp = self.nlp
         wind = self.request.wind.components_m_s
         start = self._in_start_phase(self._last[3] if self._last is not None else 0.0)
+        posed = self.options.route.pose_priced
         if self.solves == 1:
             # the first: from the pose itself, over the flown entries into the lattice
             route = self.entry_route = self._entry_route(x0)
-        elif start:
+        elif start or posed:
             entries = arc_entries(self.request, self.field.lattice,
                                   self.options.guidance.heading_margin_m,
                                   LateralState(*map(float, x0)))
             route = self.field.route_via(entries)
-            best = self.field.cheapest(entries)
-            self._turned_round = best is None or best.turn_rad < math.radians(
-                self.options.route.aligned_deg)
+            if start:
+                best = self.field.cheapest(entries)
+                self._turned_round = best is None or best.turn_rad < math.radians(
+                    self.options.route.aligned_deg)
         else:
             route = self.field.route_from(float(x0[0]), float(x0[1]),
                                           ground_track(float(x0[2]), nlp.v, *wind))
@@ -317,7 +319,7 @@ class SkytetherHorizon:
         self.route_tried += 1
         cand = nlp.solve(p, u_prev, guess)
         res, alt = warm[0], cand[0]
-        if start and alt.success and res.success:
+        if (start or posed) and alt.success and res.success:
             # the turn-round side: the horizons flown on into the lattice from their end poses
             better = self._pose_price(alt) < self._pose_price(res) - self.options.route.gain
         else:

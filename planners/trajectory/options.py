@@ -112,6 +112,10 @@ class RouteOptions:
     aligned_deg: float = 20.0
     """... until the cheapest entry from the current pose turns less than this: the aircraft
     has turned round (or never had to)."""
+    pose_priced: bool = False
+    """After the start phase, too, the route candidate follows the route via the entries from
+    the current pose and the two solves are judged by their horizons flown on into the lattice
+    (``SkytetherHorizon._pose_price``), not by the NLP's terminal cost."""
     start_pursuit: bool = True
     """In the start phase the pursuit of the entry route itself is a third candidate, flown when
     its horizon flown on into the lattice is cheaper (``SkytetherHorizon._start_pursuit``)."""
