@@ -114,3 +114,18 @@ def test_the_turn_round_between_zones_is_flown_along_the_route() -> None:
                       .read_text())
     assert case["before"]["gap"] > GAP_ALL
     fly_and_judge(MissionRequest.model_validate(case["request"]))
+
+
+@pytest.mark.slow
+def test_the_pose_priced_route_candidate_keeps_a_connectivity_first_flight_in_coverage() -> None:
+    """``RouteOptions.pose_priced`` (off in force, measured in docs/benchmarks.md): on seed 38
+    (W_o1 = 0.1, 14 m/s of wind) the route candidate judged by its horizon flown on into the
+    lattice keeps to the coverage the reference flies through, within 15 % of it."""
+    req = random_mission(38).request
+    options = with_overrides(offline_options("skytether"), ["route.pose_priced=true"])
+    planner = MissionPlanner(req, options)
+    run = fly_offline(req, planner=planner)
+    j = judge(req, run.metrics, run.psi, run.t, reference(req))
+    assert not j.failures, (j.failures, run.metrics)
+    assert j.gap <= GAP_GOAL, j.gap
+    assert planner.horizon.route_taken >= 1
