@@ -321,7 +321,8 @@ class SkytetherHorizon:
         res, alt = warm[0], cand[0]
         if (start or posed) and alt.success and res.success:
             # the turn-round side: the horizons flown on into the lattice from their end poses
-            better = self._pose_price(alt) < self._pose_price(res) - self.options.route.gain
+            gain = self.options.route.gain if start else self.options.route.pose_gain
+            better = self._pose_price(alt) < self._pose_price(res) - gain
         else:
             better = alt.success and (not res.success or (
                 alt.objective is not None and res.objective is not None

@@ -116,6 +116,8 @@ class RouteOptions:
     """After the start phase, too, the route candidate follows the route via the entries from
     the current pose and the two solves are judged by their horizons flown on into the lattice
     (``SkytetherHorizon._pose_price``), not by the NLP's terminal cost."""
+    pose_gain: float = 0.05
+    """... kept when its price is lower by this (s of weighted flight)."""
     start_pursuit: bool = True
     """In the start phase the pursuit of the entry route itself is a third candidate, flown when
     its horizon flown on into the lattice is cheaper (``SkytetherHorizon._start_pursuit``)."""
